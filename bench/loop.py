@@ -9,7 +9,10 @@ through a router of their own started as the trial's is (same real-time priority
 during the trial: on 2 cores its three extra real-time processes would push the real-time load
 past the kernel's budget (sched_rt_runtime_us, 95 %) and stall everything for tens of ms.
 ``--floor-during`` also measures it through the trial's router while the trial runs (what bare
-Zenoh costs under the same load; the headline floor stays the idle one). ``--probe-hops`` adds a probe process (a ZenohBus subscriber like the slave, the ``command`` link's
+Zenoh costs under the same load; the headline floor stays the idle one). After the trial, the
+**fan-out floor**: the same ping, sent to as many subscriber processes as the trial's
+``master/state`` had (4: assist, operator, recorder, launcher), its one-way p50 pooled over them
+(``--subscribers`` of ``bench/zenoh_floor.py``): what bare Zenoh costs that hop's shape, idle. ``--probe-hops`` adds a probe process (a ZenohBus subscriber like the slave, the ``command`` link's
 delay) for the ``master/command`` and ``operator/hand_force`` hops, at that cost.
 
 Figures (printed, and written to ``--json``):
@@ -25,7 +28,8 @@ Figures (printed, and written to ``--json``):
   from the recorder's arrival stamps (``recv_ns`` in recording.rrd, taken on the recorder's Zenoh
   thread of a process at normal priority: transport and that process's scheduling, before its loop);
 - ``zenoh_floor_p50_ms``: one-way p50 of the floor's ping-pong (the lower of before and after;
-  ``zenoh_floor_p50_ms_each`` has each, and ``during`` if measured);
+  ``zenoh_floor_p50_ms_each`` has each, and ``during`` if measured); ``zenoh_fanout_floor_p50_ms``
+  and ``zenoh_fanout_floor``: the fan-out floor (above), not a target's baseline;
 - the recorder's CPU share (its summary and ``/proc``) and lag (now minus the newest logged send
   time, sampled every 0.1 s) with its trend in ms per s; every process's CPU share from ``/proc``.
 
@@ -178,7 +182,7 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         procs.append(p)
         return p
 
-    def floor(when):
+    def floor(when, subscribers=1):
         # its own router, run as the trial's is; ping and pong at the services' priority
         floor_port = free_port()
         router = start([sys.executable, "-m", "ddteleop.cli", "router", "--listen", f"tcp/127.0.0.1:{floor_port}", *rt],
@@ -186,7 +190,8 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         try:
             wait_port(floor_port, router, 60.0)
             floors[when] = measure_floor(samples=floor_samples, rate_hz=1000.0, router=f"tcp/127.0.0.1:{floor_port}",
-                                         realtime_priority=realtime_priority or None, mode=zenoh_mode)
+                                         realtime_priority=realtime_priority or None, mode=zenoh_mode,
+                                         subscribers=subscribers)
         finally:
             router.send_signal(signal.SIGINT)
             router.wait(timeout=10)
@@ -232,6 +237,11 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
             if (out / "floor_during.json").exists():
                 floors["during"] = json.loads((out / "floor_during.json").read_text())
         floor("after")
+        # the processes that took master/state in this trial, and the launcher, which does too
+        if (out / "metrics.json").exists():
+            services = json.loads((out / "metrics.json").read_text())["services"]
+            fanout = 1 + sum(1 for doc in services.values() if doc.get("bus", {}).get("received", {}).get("master/state"))
+            floor("fanout", subscribers=fanout)
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -268,6 +278,7 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
                 at_recorder[stream] = _stats((cols["recv_ns"] - cols["t_ns"]) / 1e6)
 
     # the floor is the best the bare transport does on this host in this run: the lower of the two
+    fanout_floor = floors.pop("fanout", {}).get("fanout") or {}
     floor_p50s = {w: f["one_way_us"]["p50"] / 1e3 for w, f in floors.items() if f.get("one_way_us")}
     idle = [v for w, v in floor_p50s.items() if w != "during"]
     floor_p50_ms = min(idle) if idle else None
@@ -300,6 +311,8 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         "zenoh_floor_p50_ms": floor_p50_ms,
         "zenoh_floor_p50_ms_each": floor_p50s,
         "zenoh_floor": floors,
+        "zenoh_fanout_floor_p50_ms": fanout_floor["ping_one_way_us"]["p50"] / 1e3 if fanout_floor else None,
+        "zenoh_fanout_floor": fanout_floor,
         "recorder": {
             "cpu_share": rec_node.get("cpu_share"), "cpu_share_proc": cpu_share.get("recorder"),
             "lag_ms": lag, "lag_growth_ms_per_s": lag.get("growth_ms_per_s"),
@@ -351,8 +364,19 @@ def report(r: dict) -> str:
         where = ("the trial's router, under its load" if when == "during" else "own router") + ", " + fl.get("path", "")
         lines.append(f"zenoh floor {when} the trial (bare ping-pong, {where}): one-way p50 {ow['p50'] / 1e3:.3f} ms, "
                      f"p99 {ow['p99'] / 1e3:.3f} ms ({fl['samples']} samples, {fl['lost']} lost)")
+    fan = r.get("zenoh_fanout_floor")
+    if fan:
+        lines.append(f"zenoh fan-out floor after the trial (bare, one publisher to {fan['subscribers']} subscriber "
+                     f"processes, as master/state): one-way p50 {fan['ping_one_way_us']['p50'] / 1e3:.3f} ms "
+                     f"(each {', '.join(f'{x / 1e3:.3f}' for x in fan['each_p50_us'])}), "
+                     f"p99 {fan['ping_one_way_us']['p99'] / 1e3:.3f} ms")
     if r["zenoh_floor_p50_ms"]:
-        lines.append(f"worst hop p50 / floor p50 = {r['hop_overhead_p50_ms'] / r['zenoh_floor_p50_ms']:.2f}")
+        line = f"worst hop p50 / floor p50 = {r['hop_overhead_p50_ms'] / r['zenoh_floor_p50_ms']:.2f}"
+        if fan:
+            line += (f"; fan-out floor / floor = {r['zenoh_fanout_floor_p50_ms'] / r['zenoh_floor_p50_ms']:.2f}, "
+                     f"master/state hop / fan-out floor = "
+                     f"{r['hops']['master/state -> launcher']['p50'] / r['zenoh_fanout_floor_p50_ms']:.2f}")
+        lines.append(line)
     rec = r["recorder"]
     lag = rec["lag_ms"]
     lines.append(f"round trip p50 {r['round_trip_p50_ms']:.2f} ms (requested {r['requested_round_trip_ms']:g} ms)")

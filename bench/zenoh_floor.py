@@ -8,6 +8,11 @@ next ping goes out only after the answer (no queueing), paced at ``--rate-hz``. 
 one-way latencies come from ``time.time_ns()`` of two processes on one host (one clock). No wire
 codec, no bus loop: what any ddteleop latency is to be compared with. ``measure_floor(...)`` returns
 the same dict for the loop benchmark.
+
+``--subscribers N`` (default 1) adds N - 1 listener processes that subscribe to the ping as well and
+only stamp it: the publisher then fans each ping out to N subscribers, as a trial's ``master/state``
+goes to 4 (assist, operator, recorder, launcher). ``fanout`` in the result pools the ping's one-way
+latency at all N; the ping-pong figures are the pong's as before.
 """
 
 from __future__ import annotations
@@ -72,6 +77,34 @@ def _pong(endpoint: str, prefix: str, realtime_priority: int | None = None, mode
     return 0
 
 
+def _listen(endpoint: str, prefix: str, index: int, realtime_priority: int | None = None, mode: str = "client") -> int:
+    """A passive subscriber of the ping (a child process): stamps each, prints the one-way
+    latencies (us) as JSON on SIGTERM."""
+    if realtime_priority:
+        set_realtime(realtime_priority)
+    session = zenoh.open(zenoh_config(mode=mode, connect=[endpoint]))
+    done = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: done.set())
+    one_way: list[int] = []
+
+    def on_ping(sample):
+        t_recv = time.time_ns()
+        one_way.append(t_recv - _STAMP.unpack_from(sample.payload.to_bytes())[0])
+
+    sub = session.declare_subscriber(f"{prefix}/ping", on_ping)
+    token = session.liveliness().declare_token(f"{prefix}/ready/listener{index}")
+    try:
+        while not done.wait(0.2):
+            pass
+    finally:
+        token.undeclare()
+        sub.undeclare()
+        session.close()
+    print(json.dumps([t / 1e3 for t in one_way]), flush=True)
+    return 0
+
+
 def _stats(us: np.ndarray) -> dict:
     if len(us) == 0:
         return {}
@@ -82,7 +115,7 @@ def _stats(us: np.ndarray) -> dict:
 def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: int = 512,
                   router: str | None = None, warmup: int = 50, timeout_s: float = 1.0,
                   realtime_priority: int | None = None, mode: str = "client",
-                  runtime: str | None = BARE_RUNTIME) -> dict:
+                  runtime: str | None = BARE_RUNTIME, subscribers: int = 1) -> dict:
     """Ping-pong ``samples`` times between two processes that meet at a router (started here
     unless ``router`` is given): ``mode="client"``, every sample through the router (the
     launcher's ``--zenoh-mode client``); ``"peer"``, directly between the two (``--zenoh-mode peer``).
@@ -93,14 +126,18 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
     services can be run; the router stays at normal priority. ``runtime`` is the processes'
     ``ZENOH_RUNTIME``: ``"()"``, Zenoh's defaults (bare Zenoh), unless given; ``None``, ddteleop's
     (``zenoh_config.RUNTIME_DEFAULT``, or the environment's). This process reads it at its first
-    Zenoh session only, so call it with one value per process.
+    Zenoh session only, so call it with one value per process. ``subscribers > 1`` adds that many
+    minus one listeners of the ping (module docstring): ``fanout`` in the result.
     """
+    if subscribers < 1:
+        raise ValueError(f"subscribers must be >= 1, got {subscribers!r}")
     env = dict(os.environ)
     if runtime is not None:
         env["ZENOH_RUNTIME"] = runtime
     else:
         env.setdefault("ZENOH_RUNTIME", RUNTIME_DEFAULT)
     children = []
+    listeners = []
     session = None
     old_policy = None
     if realtime_priority:
@@ -120,6 +157,12 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
         children.append(subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--pong", router,
                                           "--prefix", prefix, "--realtime-priority", str(realtime_priority or 0),
                                           "--mode", mode], cwd=ROOT, env=env))
+        for i in range(subscribers - 1):
+            listeners.append(subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--listen", router,
+                                               "--prefix", prefix, "--index", str(i), "--realtime-priority",
+                                               str(realtime_priority or 0), "--mode", mode],
+                                              cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True))
+        children.extend(listeners)
         saved = os.environ.get("ZENOH_RUNTIME")
         os.environ["ZENOH_RUNTIME"] = env["ZENOH_RUNTIME"]  # read by this process's first session only
         try:
@@ -134,9 +177,18 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
         if not ready.wait(15.0):
             raise TimeoutError("pong process did not come up")
         live.undeclare()
-        if mode == "peer":  # the direct link, not the router's path, is what a peer's floor is
+        up: set = set()
+        live = session.liveliness().declare_subscriber(f"{prefix}/ready/*", lambda s: up.add(str(s.key_expr)),
+                                                      history=True)
+        deadline = time.monotonic() + 15.0
+        while len(up) < subscribers - 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        live.undeclare()
+        if len(up) < subscribers - 1:
+            raise TimeoutError(f"{subscribers - 1 - len(up)} listener process(es) did not come up")
+        if mode == "peer":  # the direct links, not the router's path, are what a peer's floor is
             deadline = time.monotonic() + 10.0
-            while not list(session.info.peers_zid()) and time.monotonic() < deadline:
+            while len(list(session.info.peers_zid())) < subscribers and time.monotonic() < deadline:
                 time.sleep(0.01)
 
         answer = threading.Event()
@@ -171,6 +223,12 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
                 next_t = time.perf_counter()
         sub.undeclare()
         pub.undeclare()
+        for proc in listeners:
+            proc.send_signal(signal.SIGTERM)
+        heard = []
+        for proc in listeners:
+            out, _ = proc.communicate(timeout=10)
+            heard.append(np.array(json.loads(out.strip().splitlines()[-1]), dtype=float)[warmup:])
     finally:
         if old_policy is not None and realtime:
             os.sched_setscheduler(0, *old_policy)
@@ -185,12 +243,18 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
                 p.kill()
                 p.wait()
     a = np.array(rows, dtype=float).reshape(-1, 3) / 1e3
+    fanout = None
+    if subscribers > 1:
+        each = [a[:, 0]] + heard
+        fanout = {"subscribers": subscribers, "ping_one_way_us": _stats(np.concatenate(each)),
+                  "each_p50_us": [float(np.percentile(x, 50)) for x in each if len(x)]}
     return {
         "samples": len(rows), "lost": lost, "payload_bytes": payload_bytes, "rate_hz": rate_hz,
         "qos": "express, REAL_TIME, BLOCK", "mode": mode,
         "path": "through a loopback router (separate process)" if mode == "client" else "peer to peer on loopback",
         "zenoh_runtime": env["ZENOH_RUNTIME"],
         "realtime_priority": realtime_priority if realtime else None,
+        "subscribers": subscribers, "fanout": fanout,
         "one_way_us": _stats(np.concatenate([a[:, 0], a[:, 1]])),
         "ping_to_pong_us": _stats(a[:, 0]), "pong_to_ping_us": _stats(a[:, 1]), "round_trip_us": _stats(a[:, 2]),
     }
@@ -209,20 +273,34 @@ def main(argv=None) -> int:
                    help="client: through the router; peer: directly between the two processes")
     p.add_argument("--zenoh-runtime", default=BARE_RUNTIME, metavar="RON",
                    help="ZENOH_RUNTIME of both processes (default '()': Zenoh's own; 'ddteleop': ours)")
+    p.add_argument("--subscribers", type=int, default=1, metavar="N",
+                   help="subscribers of the ping, each its own process (the pong and N - 1 listeners)")
     p.add_argument("--pong", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    p.add_argument("--listen", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    p.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--prefix", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.pong:
         return _pong(args.pong, args.prefix, args.realtime_priority or None, args.mode)
+    if args.listen:
+        return _listen(args.listen, args.prefix, args.index, args.realtime_priority or None, args.mode)
+    if args.subscribers < 1:
+        p.error(f"--subscribers must be >= 1, got {args.subscribers}")
     result = measure_floor(args.samples, args.rate_hz, args.payload_bytes, args.router,
                            realtime_priority=args.realtime_priority or None, mode=args.mode,
-                           runtime=None if args.zenoh_runtime == "ddteleop" else args.zenoh_runtime)
+                           runtime=None if args.zenoh_runtime == "ddteleop" else args.zenoh_runtime,
+                           subscribers=args.subscribers)
     ow, rt = result["one_way_us"], result["round_trip_us"]
     prio = f", SCHED_FIFO {args.realtime_priority}" if result["realtime_priority"] else ""
     print(f"zenoh floor{prio}, {result['samples']} ping-pongs of {args.payload_bytes} B {result['path']}, "
           f"ZENOH_RUNTIME={result['zenoh_runtime']} "
           f"({result['lost']} lost): one-way p50 {ow['p50']:.0f} us, p99 {ow['p99']:.0f} us, max {ow['max']:.0f} us; "
           f"round trip p50 {rt['p50']:.0f} us, p99 {rt['p99']:.0f} us")
+    if result["fanout"]:
+        f = result["fanout"]
+        print(f"fan-out to {f['subscribers']} subscribers: ping one-way p50 {f['ping_one_way_us']['p50']:.0f} us "
+              f"(each {', '.join(f'{x:.0f}' for x in f['each_p50_us'])}), p99 {f['ping_one_way_us']['p99']:.0f} us; "
+              f"the pong alone, ping one-way p50 {result['ping_to_pong_us']['p50']:.0f} us")
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
