@@ -23,7 +23,7 @@ from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.bus import LinkConfig
 from services.common.config import ConfigError
-from services.common.zenoh_bus import ZenohBus, present_services, wait_for_presence
+from services.common.zenoh_bus import Doorbell, ZenohBus, present_services, wait_for_presence
 from services.common.zenoh_config import (RUNTIME_DEFAULT, ZenohSettings, build_config, multicast_enabled,
                                          use_runtime_default, zenoh_config)
 
@@ -324,6 +324,89 @@ def test_timers_keep_ticking_while_the_inbox_never_empties(router, buses, reques
     assert t["max_late_ns"] < 30 * MS  # starved, it would be ~1 s late (every tick after the flood)
 
 
+def test_doorbell_wait_ends_at_its_timeout_when_nobody_rings():
+    """The wait the loop sleeps in must end at its deadline with no ring to come, for tiny timeouts
+    too, after a ring that was taken (SimpleQueue.get(timeout) waits for the next put there)."""
+    bell = Doorbell()
+    assert bell.wait(0.0) is False  # made unrung
+    bell.ring()
+    bell.ring()  # twice is once
+    assert bell.wait(0.0) is True and bell.wait(0.0) is False
+    import threading
+    waits = []
+
+    def tiny_waits():
+        for timeout in (1e-7, 1e-6, 1e-5, 1e-4):
+            for _ in range(200):
+                bell.ring()
+                bell.clear()
+                t = time.monotonic()
+                woken = bell.wait(timeout)
+                waits.append((woken, time.monotonic() - t))
+
+    checker = threading.Thread(target=tiny_waits, daemon=True)  # the pitfall would hang it: no ring comes
+    checker.start()
+    checker.join(10.0)
+    assert not checker.is_alive() and len(waits) == 800
+    assert not any(woken for woken, _ in waits)
+    assert max(d for _, d in waits) < 0.05
+    woke = []
+    t = time.monotonic()
+    threading.Timer(0.05, bell.ring).start()
+    woke.append(bell.wait(5.0))
+    assert woke == [True] and time.monotonic() - t < 1.0  # a ring from another thread ends the wait
+
+
+def test_samples_are_handled_on_arrival_in_order_and_never_beside_the_loop(router, procs, buses, request):
+    """A 1 kHz publisher in another process; here a direct subscription, one through a 20 ms link
+    and a 240 Hz timer (the slave's shape). Most samples run on the Zenoh thread as they arrive,
+    yet no two callbacks ever overlap, each subscription sees the samples in order, the timer
+    keeps its rate, and the link releases everything on time."""
+    import threading
+    session = session_name(request)
+    bus = buses(session, router, links={"command": LinkConfig(delay_ms=20.0)})
+    busy = [False]
+    overlaps = [0]
+    threads = set()
+    seqs = {"direct": [], "linked": []}
+    late_ns = []
+
+    def guarded(work):
+        def callback(*args):
+            if busy[0]:
+                overlaps[0] += 1
+            busy[0] = True
+            threads.add(threading.get_ident())
+            t = time.perf_counter() + 50e-6  # long enough for an overlap to be caught
+            while time.perf_counter() < t:
+                pass
+            work(*args)
+            busy[0] = False
+        return callback
+
+    bus.subscribe("master/command", guarded(lambda s: seqs["direct"].append(s.seq)))
+    bus.subscribe("master/command", guarded(lambda s: (seqs["linked"].append(s.seq),
+                                                      late_ns.append(time.time_ns() - s.recv_ns))), link="command")
+    bus.timer(1 / 240, guarded(lambda now: None), name="physics")
+    bus.declare_presence("slave")
+    pub = procs.child(PUBLISHER, router, session, 1000, 2.0)
+    bus.run(until_ns=time.time_ns() + 4_000_000_000)
+    out, err = pub.communicate(timeout=10)
+    sent = json.loads(out.strip().splitlines()[-1])["sent"]["master/command"]
+    c = bus.counters()
+    print(f"\n{sent} sent, dispatch {c['dispatch']}, physics {c['timers']['physics']}, "
+          f"linked release late p50 {np.percentile(late_ns, 50) / 1e3:.0f} us")
+    assert overlaps[0] == 0
+    assert len(seqs["direct"]) == sent and seqs["direct"] == sorted(set(seqs["direct"]))
+    assert seqs["linked"] == seqs["direct"]  # every sample released by the link, in order
+    assert c["dispatch"]["on_arrival"] > 0.5 * sent  # the path under test was taken
+    assert len(threads) >= 2  # the loop's thread and a Zenoh thread both ran callbacks
+    ticks = c["timers"]["physics"]["ticks"]
+    assert ticks >= 0.95 * 4.0 * 240  # no stall of the loop while arrivals bypass it
+    assert c["timers"]["physics"]["max_late_ns"] < 20 * MS
+    assert c["delivered_late_ns"]["max"] < 20 * MS
+
+
 # A service process: a toy node on run_node_process, as every service's CLI runs it.
 SERVICE = """
 import argparse, sys
@@ -445,6 +528,25 @@ def test_zenoh_floor_bench_measures_a_ping_pong(router):
     ow = result["one_way_us"]
     assert 0 < ow["p50"] <= ow["p99"] <= ow["max"] < 1e6
     assert result["round_trip_us"]["p50"] > ow["p50"]
+    assert result["fanout"] is None
+
+
+def test_zenoh_floor_bench_fans_the_ping_out_to_listeners(router):
+    """The fan-out floor: every listener process hears every ping, and its latencies are pooled."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from zenoh_floor import measure_floor
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    result = measure_floor(samples=100, rate_hz=500.0, router=router, warmup=10, subscribers=3)
+    assert result["samples"] == 100 and result["lost"] == 0
+    fan = result["fanout"]
+    assert fan["subscribers"] == 3 and len(fan["each_p50_us"]) == 3
+    assert all(0 < p50 < 1e6 for p50 in fan["each_p50_us"])
+    pooled = fan["ping_one_way_us"]
+    assert 0 < pooled["p50"] <= pooled["p99"] <= pooled["max"] < 1e6
+    with pytest.raises(ValueError, match="subscribers"):
+        measure_floor(samples=10, router=router, subscribers=0)
 
 
 def test_the_stand_in_example_of_docs_wire_md_talks_to_a_zenoh_bus(router, procs, buses, request):

@@ -1,10 +1,15 @@
-"""The bus over Zenoh: one process per service, wall clock, a single-threaded event loop.
+"""The bus over Zenoh: one process per service, wall clock, one event loop at a time.
 
-Zenoh calls our subscriber callbacks on its own threads; those only stamp the arrival time and
-enqueue the raw payload. Everything else happens in ``run()`` on the calling thread: decoding and
-validation, the links' delay lines (a heap keyed on release time, never a sleep in a callback),
-timers at wall-clock deadlines, and the node callbacks, so a node never needs a lock. The loop
-waits on its inbox until the next deadline (the wait overshoots by ~65-85 us here); ``spin_us > 0``
+Zenoh calls our subscriber callbacks on its own threads, which stamp the arrival time. The bus
+holds one lock, the *loop lock*, at every moment except while ``run()`` waits for its next event:
+a sample that arrives while the loop waits (and nothing older is queued) is handled at once on the
+Zenoh thread that brought it, under that lock; any other is queued in the inbox, in arrival order,
+for the loop. Either way the rest is the same code under the same lock: decoding and validation,
+the links' delay lines (a heap keyed on release time, never a sleep in a callback), timers at
+wall-clock deadlines, and the node callbacks, so callbacks never overlap and a node never needs a
+lock of its own. Handling a sample where it arrives saves the wake-up of the loop's thread: ~0.05 ms
+per hop and a context switch per sample (docs/runtime.md); ``counters()["dispatch"]`` counts both
+ways. The loop waits on a doorbell until the next deadline (the wait overshoots by ~65-85 us here); ``spin_us > 0``
 spins the last stretch instead, for ticks within ~12 us of their deadline at ~0.07 core more per
 1 kHz loop. Off by default: under SCHED_FIFO the spin held the GIL against the Zenoh threads (hop
 p99 2.1 ms with a 150 us spin, 1.2 ms without) and cost ~0.1 core per 1 kHz process; at normal
@@ -88,6 +93,37 @@ def raise_zenoh_threads(priority: int) -> int:
     return done
 
 
+class Doorbell:
+    """What the loop sleeps on: ``wait(timeout_s)`` returns ``True`` at once if rung since the last
+    ``clear()``/``wait``, when ``ring()`` is called (from any thread, a signal handler too), or
+    ``False`` at its timeout. A binary semaphore on ``threading.Lock`` (released: rung).
+
+    Not ``queue.SimpleQueue.get(timeout=...)``, which the loop used first: in CPython 3.11 it waits
+    past its timeout, until the next ``put``, whenever the deadline passes during its first
+    (spurious) acquire, as a tiny timeout after a drained queue does. With most samples handled on
+    arrival, no put may come for a long time: the slave's loop once slept 16 s that way.
+    ``Lock.acquire(timeout=...)`` recomputes its deadline correctly.
+    """
+
+    __slots__ = ("_lock",)
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._lock.acquire()
+
+    def ring(self) -> None:
+        try:
+            self._lock.release()
+        except RuntimeError:  # already rung
+            pass
+
+    def clear(self) -> None:
+        self._lock.acquire(blocking=False)
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._lock.acquire(timeout=timeout_s)
+
+
 class ZenohBus(Bus):
     """``ZenohBus(session, links={...}, zenoh_config=conf | settings=ZenohSettings(...))``."""
 
@@ -112,7 +148,13 @@ class ZenohBus(Bus):
         if not spin_us >= 0:  # NaN too
             raise ConfigError("spin_us", f"must be >= 0, got {spin_us!r}")
         self.spin_ns = int(spin_us * 1000)
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args) for the loop, in arrival order
+        self._doorbell = Doorbell()
+        # held by the owner's thread except while run() waits: whoever holds it may run bus code
+        self._loop_lock = threading.Lock()
+        self._loop_lock.acquire()
+        self._wake_ns = 0  # when the waiting loop wakes by itself (read and written under the loop lock)
+        self._dispatched = [0, 0]  # samples and presence changes handled: [on the Zenoh thread, by the loop]
         self._zsubs: dict[str, object] = {}
         self._tokens: dict[str, object] = {}
         self._watchers: list = []
@@ -138,14 +180,36 @@ class ZenohBus(Bus):
         if stream in self._zsubs:
             return  # one Zenoh subscriber per stream; the loop fans out to every subscription
         subs = self._subs[stream]
-        inbox = self._inbox
+        dispatch = self._dispatch
         receive = self._receive
         clock = time.time_ns
 
-        def on_sample(sample, _stream=stream, _subs=subs):  # a Zenoh thread: stamp and enqueue only
-            inbox.put((receive, (_stream, _subs, sample.payload.to_bytes(), clock())))
+        def on_sample(sample, _stream=stream, _subs=subs):  # a Zenoh thread
+            dispatch(receive, (_stream, _subs, sample.payload.to_bytes(), clock()))
 
         self._zsubs[stream] = self.zenoh.declare_subscriber(sub.key, on_sample)
+
+    def _dispatch(self, fn, args) -> None:
+        """From any thread: run ``fn(*args)`` now if the loop is waiting and nothing older is
+        queued, else queue it for the loop. Never blocks, so a Zenoh thread is never held up by a
+        busy loop, and ``close()`` cannot deadlock on a callback in flight."""
+        lock = self._loop_lock
+        if not self._stopped and self._inbox.empty() and lock.acquire(blocking=False):
+            try:
+                if self._inbox.empty() and not self._stopped:  # the loop may have queued meanwhile
+                    self._dispatched[0] += 1
+                    fn(*args)
+                    events = self._events
+                    if events and events[0][0] < self._wake_ns:  # e.g. a zero-delay link's release
+                        self._ring()
+                    return
+            finally:
+                lock.release()
+        self._inbox.put((fn, args))
+        self._ring()
+
+    def _ring(self) -> None:
+        self._doorbell.ring()
 
     def _start_timer(self, timer: Timer) -> None:
         if self._started:
@@ -154,8 +218,14 @@ class ZenohBus(Bus):
             self._pending_timers.append(timer)
 
     def inject(self, stream: str, payload: bytes) -> None:
-        """Hand raw bytes to ``stream``'s subscribers as if they came from the network (thread-safe)."""
-        self._inbox.put((self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns())))
+        """Hand raw bytes to ``stream``'s subscribers as if they came from the network (thread-safe;
+        from a callback, the sample waits for the loop: callbacks never nest)."""
+        self._dispatch(self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns()))
+
+    def counters(self) -> dict:
+        out = super().counters()
+        out["dispatch"] = {"on_arrival": self._dispatched[0], "by_loop": self._dispatched[1]}
+        return out
 
     # ------------------------------------------------------------------ presence
     def declare_presence(self, service: str) -> None:
@@ -166,12 +236,11 @@ class ZenohBus(Bus):
     def watch_presence(self, callback) -> None:
         """``callback(service, alive: bool)`` on the loop thread for every presence change of this
         session (tokens already there are reported too); ``self.present`` follows them."""
-        inbox = self._inbox
         prefix = wire.presence_key(self.session, "*")[:-1]
 
         def on_token(sample):
             service = str(sample.key_expr)[len(prefix):]
-            inbox.put((self._presence_changed, (callback, service, sample.kind == zenoh.SampleKind.PUT)))
+            self._dispatch(self._presence_changed, (callback, service, sample.kind == zenoh.SampleKind.PUT))
 
         self._watchers.append(self.zenoh.liveliness().declare_subscriber(
             wire.presence_key(self.session, "*"), on_token, history=True))
@@ -191,7 +260,7 @@ class ZenohBus(Bus):
         if self.stop_cause is None:
             self.stop_cause = cause
         self._stopped = True
-        self._inbox.put(None)  # wake the loop if it is waiting
+        self._ring()  # wake the loop if it is waiting
 
     def run(self, until_ns: int | None = None) -> None:
         """Run until ``stop()``, SIGINT/SIGTERM, or wall time ``until_ns``.
@@ -215,20 +284,24 @@ class ZenohBus(Bus):
             restore()
 
     def _loop(self, until_ns) -> None:
-        inbox, events = self._inbox, self._events
+        inbox, events, doorbell, lock = self._inbox, self._events, self._doorbell, self._loop_lock
         clock = time.time_ns
         pop = heapq.heappop
         spin_ns = self.spin_ns
+        dispatched = self._dispatched
+        idle_ns = int(_IDLE_WAIT_S * 1e9)
         while not self._stopped:
+            # the ring first, then the items: an item queued after this drain rings again
+            doorbell.clear()
             # at most what is there now, and not past a due event: a process that falls behind
             # (an inbox that never empties) still runs its timers and link releases near their time
             for _ in range(inbox.qsize()):
                 try:
-                    item = inbox.get_nowait()
+                    fn, args = inbox.get_nowait()
                 except queue.Empty:
                     break
-                if item is not None:
-                    item[0](*item[1])
+                dispatched[1] += 1
+                fn(*args)
                 if events and events[0][0] <= clock():
                     break
             now = clock()
@@ -240,17 +313,21 @@ class ZenohBus(Bus):
             now = clock()
             if until_ns is not None and now >= until_ns:
                 break
+            if not inbox.empty():
+                continue  # left for after the due events: no waiting while it is there
             next_ns = events[0][0] if events else None
             if until_ns is not None and (next_ns is None or until_ns < next_ns):
                 next_ns = until_ns
-            remaining = (next_ns - now) if next_ns is not None else int(_IDLE_WAIT_S * 1e9)
+            remaining = (next_ns - now) if next_ns is not None else idle_ns
             if remaining > spin_ns:
+                wait_ns = min(remaining - spin_ns, idle_ns)
+                self._wake_ns = now + wait_ns
+                lock.release()  # the Zenoh threads may now handle arrivals themselves
                 try:
-                    item = inbox.get(timeout=min(remaining - spin_ns, int(_IDLE_WAIT_S * 1e9)) / 1e9)
-                except queue.Empty:
-                    continue
-                if item is not None:
-                    item[0](*item[1])
+                    doorbell.wait(wait_ns / 1e9)
+                finally:
+                    lock.acquire()
+                    self._wake_ns = 0
             elif remaining > 0:
                 # the last stretch: a sleep would overshoot the deadline, so look at the clock
                 while clock() < next_ns and inbox.empty():
