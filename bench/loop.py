@@ -31,10 +31,13 @@ Figures (printed, and written to ``--json``):
   ``zenoh_floor_p50_ms_each`` has each, and ``during`` if measured); ``zenoh_fanout_floor_p50_ms``
   and ``zenoh_fanout_floor``: the fan-out floor (above), not a target's baseline;
 - the recorder's CPU share (its summary and ``/proc``) and lag (now minus the newest logged send
-  time, sampled every 0.1 s) with its trend in ms per s; every process's CPU share from ``/proc``.
+  time, sampled every 0.1 s) with two trends in ms per s: through every sample, and through the
+  lowest lag of each 1 s window (``lag_floor_growth_ms_per_s``, the target's: the batching's
+  sawtooth, up to 0.5 s, does not move it, a recorder falling behind does); every process's CPU
+  share from ``/proc``.
 
 Targets (2-core machine): late_share <= 0.001, hop overhead p99 <= 1 ms and p50 <= 1.5 x the floor,
-a recorder lag that does not grow (trend <= 1 ms/s). Exit status 0 if the trial ran, whatever the
+a recorder lag that does not grow (the minima's trend <= 1 ms/s). Exit status 0 if the trial ran, whatever the
 figures; ``--strict`` makes a missed target status 1.
 """
 
@@ -316,6 +319,7 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         "recorder": {
             "cpu_share": rec_node.get("cpu_share"), "cpu_share_proc": cpu_share.get("recorder"),
             "lag_ms": lag, "lag_growth_ms_per_s": lag.get("growth_ms_per_s"),
+            "lag_floor_growth_ms_per_s": lag.get("floor_growth_ms_per_s"),
             # its flush-and-lag timer: if it could not run during the trial, the lag was not sampled
             "tick_timer": rec_timer,
             "samples": sum(rec_node.get("samples", {}).values()), "gaps": rec_node.get("gaps"),
@@ -327,7 +331,7 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         "metrics": str(out / "metrics.json"),
     }
     p50, p99 = result["hop_overhead_p50_ms"], result["hop_overhead_p99_ms"]
-    growth = result["recorder"]["lag_growth_ms_per_s"]
+    growth = result["recorder"]["lag_floor_growth_ms_per_s"]
     result["targets"] = {
         "late_share <= 0.001": result["late_share"] is not None and result["late_share"] <= 0.001,
         "hop overhead p99 <= 1 ms": p99 is not None and p99 <= 1.0,
@@ -383,7 +387,8 @@ def report(r: dict) -> str:
     line = f"recorder: cpu share {rec['cpu_share']:.3f} (summary), {rec['cpu_share_proc']} (/proc); "
     if lag:
         line += (f"lag p50 {lag['p50']:.1f} ms p99 {lag['p99']:.1f} ms, first half {lag['first_half_mean']:.1f}, second half "
-                 f"{lag['second_half_mean']:.1f}, trend {lag['growth_ms_per_s']:+.3f} ms/s")
+                 f"{lag['second_half_mean']:.1f}, trend {lag['growth_ms_per_s']:+.3f} ms/s, trend of the "
+                 f"{lag['window_s']:g} s minima {lag['floor_growth_ms_per_s']:+.3f} ms/s")
     else:
         line += "lag NOT SAMPLED: its timer did not run during the trial"
     t = rec["tick_timer"]

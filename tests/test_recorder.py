@@ -199,6 +199,25 @@ def test_rerun_env_switch():
     assert not rerun_enabled({"RERUN": "off"}) and not rerun_enabled({"RERUN": "OFF"})
 
 
+def test_lag_trend_of_the_minima_sees_a_backlog_and_not_the_sawtooth():
+    from services.recorder.node import lag_stats
+    t = np.arange(0.0, 20.0, 0.1)
+    # batches sent every 0.5 s, the first at 0.3 s: the lag rises 100 ms per 0.1 s sample, then drops
+    sawtooth = 1000 * ((t - 0.3) % 0.5)
+    flat = lag_stats(t, sawtooth, window_s=1.0)
+    assert abs(flat["floor_growth_ms_per_s"]) < 0.1
+    assert flat["p50"] > 100 and flat["max"] <= 500
+    # halfway, two streams' sends fall out of step: sends every 0.25 s, the teeth half as high.
+    # Nothing fell behind, but a line through every sample says the lag shrinks by ~12 ms/s
+    shifted = np.where(t < 10.0, sawtooth, 1000 * ((t - 0.3) % 0.25))
+    moved = lag_stats(t, shifted, window_s=1.0)
+    assert moved["growth_ms_per_s"] < -5.0
+    assert abs(moved["floor_growth_ms_per_s"]) < 0.5
+    behind = lag_stats(t, sawtooth + 5.0 * t, window_s=1.0)  # falling behind by 5 ms each second
+    assert behind["floor_growth_ms_per_s"] == pytest.approx(5.0, abs=0.3)
+    assert lag_stats([], []) == {}
+
+
 def test_lag_is_bounded_by_the_batch_age(trial):
     rec, pubs, bus, rrd = trial
     lag = rec.summary()["lag_ms"]

@@ -9,7 +9,8 @@ the links' delay lines (a heap keyed on release time, never a sleep in a callbac
 wall-clock deadlines, and the node callbacks, so callbacks never overlap and a node never needs a
 lock of its own. Handling a sample where it arrives saves the wake-up of the loop's thread: ~0.05 ms
 per hop and a context switch per sample (docs/runtime.md); ``counters()["dispatch"]`` counts both
-ways. The loop waits on a doorbell until the next deadline (the wait overshoots by ~65-85 us here); ``spin_us > 0``
+ways. The loop waits on a ``Doorbell`` until the next deadline (the wait overshoots by ~65 us at normal
+priority here, ~15 us under SCHED_FIFO); ``spin_us > 0``
 spins the last stretch instead, for ticks within ~12 us of their deadline at ~0.07 core more per
 1 kHz loop. Off by default: under SCHED_FIFO the spin held the GIL against the Zenoh threads (hop
 p99 2.1 ms with a 150 us spin, 1.2 ms without) and cost ~0.1 core per 1 kHz process; at normal

@@ -543,7 +543,7 @@ class RecorderNode(Node):
             # the whole process (bus decoding and Rerun's own threads included), from attach to close
             "cpu_us_per_sample": (self._cpu_s / total * 1e6) if total and self._cpu_s is not None else None,
             "cpu_share": (self._cpu_s / self._wall_s) if self._wall_s else None,
-            "lag_ms": _lag_stats(self.lag_t_s, self.lag_ms),
+            "lag_ms": lag_stats(self.lag_t_s, self.lag_ms, window_s=2 * self.config.max_batch_age_s),
             "close_s": self.close_s,
             "drain_s": (time.perf_counter() - self._stop_started - (self.close_s or 0.0))
             if self._stop_started is not None and self.closed else None,
@@ -551,16 +551,31 @@ class RecorderNode(Node):
         return out
 
 
-def _lag_stats(t_s, lag_ms) -> dict:
-    if not lag_ms:
+def lag_stats(t_s, lag_ms, window_s: float = 1.0) -> dict:
+    """Percentiles of the lag (ms) sampled at times ``t_s`` (s), and two trends in ms per s.
+
+    The lag is a sawtooth: it drops when a stream is sent and rises until the next send, up to the
+    batch age. ``growth_ms_per_s`` fits a line through every sample, so the sawtooth's phase moves
+    it by a few ms/s over a 20 s trial. ``floor_growth_ms_per_s`` fits the lowest lag of each
+    ``window_s`` window instead, which the batching resets: a recorder falling behind raises it,
+    the sawtooth does not. Choose ``window_s`` at least as long as the batch age.
+    """
+    lag = np.asarray(lag_ms, dtype=float)
+    if not len(lag):
         return {}
-    lag = np.asarray(lag_ms)
-    t = np.asarray(t_s)
+    t = np.asarray(t_s, dtype=float)
     half = len(lag) // 2
     slope = float(np.polyfit(t - t[0], lag, 1)[0]) if len(lag) > 2 and t[-1] > t[0] else 0.0
+    window = ((t - t[0]) // window_s).astype(int)
+    starts = np.flatnonzero(np.r_[True, window[1:] != window[:-1]])
+    floors = np.minimum.reduceat(lag, starts)
+    floor_t = t[starts] - t[0]
+    full = floors[:-1] if len(floors) > 2 else floors  # the last window may be cut short
+    floor_slope = float(np.polyfit(floor_t[:len(full)], full, 1)[0]) if len(full) > 2 else 0.0
     return {"p50": float(np.percentile(lag, 50)), "p99": float(np.percentile(lag, 99)), "max": float(lag.max()),
             "first_half_mean": float(lag[:half].mean()) if half else float(lag.mean()),
-            "second_half_mean": float(lag[half:].mean()), "growth_ms_per_s": slope, "n": int(len(lag))}
+            "second_half_mean": float(lag[half:].mean()), "growth_ms_per_s": slope,
+            "floor_growth_ms_per_s": floor_slope, "window_s": window_s, "n": int(len(lag))}
 
 
 def _as_dict(obj):
