@@ -286,10 +286,20 @@ def test_viewer_url_streams_the_same_recording(tmp_path):
             except OSError:
                 time.sleep(0.1)
         rec, pubs, bus = run_trial(tmp_path, 0.3, viewer_url=f"rerun+http://127.0.0.1:{port}/proxy")
-        for _ in range(100):  # the server writes as it receives
+        expected = Recording(tmp_path / "recording.rrd").stream_counts(SESSION)
+        # the server writes as it receives, in its own time: a file that has begun may still lack
+        # streams (it once lacked 4 of 7), so wait until it holds them all, or 15 s
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
             if saved.exists() and saved.stat().st_size > 0:
-                break
-            time.sleep(0.05)
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        if Recording(saved).stream_counts(SESSION) == expected:
+                            break
+                except Exception:  # noqa: BLE001 - a file caught mid-write: look again
+                    pass
+            time.sleep(0.1)
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         try:

@@ -407,6 +407,31 @@ def test_samples_are_handled_on_arrival_in_order_and_never_beside_the_loop(route
     assert c["delivered_late_ns"]["max"] < 20 * MS
 
 
+def test_a_callback_error_on_arrival_is_counted_or_raised_by_run_when_strict(router, buses, request):
+    """A node callback that raises on the Zenoh thread's path: counted and logged as on the loop's;
+    with ``strict`` (node tests), ``run()`` raises it, as it would from the loop."""
+    import threading
+    payload = wire.encode("master/command", {"publisher": "m", "seq": 0, "t_ns": 1},
+                          {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0]})
+
+    def boom(sample):
+        raise RuntimeError("node bug")
+
+    for strict in (False, True):
+        bus = buses(session_name(request) + str(strict), router, strict=strict)
+        bus.subscribe("master/command", boom)
+        bus.timer(0.5, lambda now: None)  # the loop waits between its ticks: arrivals are handled at once
+        threading.Timer(0.2, bus.inject, ("master/command", payload)).start()
+        if strict:
+            with pytest.raises(RuntimeError, match="node bug"):
+                bus.run(until_ns=time.time_ns() + 2_000_000_000)
+        else:
+            bus.run(until_ns=time.time_ns() + 1_000_000_000)
+            c = bus.counters()
+            assert c["callback_errors"] == {"master/command": 1}
+            assert c["dispatch"]["on_arrival"] == 1
+
+
 # A service process: a toy node on run_node_process, as every service's CLI runs it.
 SERVICE = """
 import argparse, sys

@@ -156,6 +156,7 @@ class ZenohBus(Bus):
         self._loop_lock.acquire()
         self._wake_ns = 0  # when the waiting loop wakes by itself (read and written under the loop lock)
         self._dispatched = [0, 0]  # samples and presence changes handled: [on the Zenoh thread, by the loop]
+        self._inline_error: Exception | None = None  # strict: raised by run() on the loop's thread
         self._zsubs: dict[str, object] = {}
         self._tokens: dict[str, object] = {}
         self._watchers: list = []
@@ -199,7 +200,14 @@ class ZenohBus(Bus):
             try:
                 if self._inbox.empty() and not self._stopped:  # the loop may have queued meanwhile
                     self._dispatched[0] += 1
-                    fn(*args)
+                    try:
+                        fn(*args)
+                    except Exception as exc:  # noqa: BLE001 - not to be lost in Zenoh's thread
+                        if self.strict:  # a node callback's exception (re-raised by strict): run() raises it
+                            self._inline_error = exc
+                            self._ring()
+                        else:  # a bug of the bus itself: counted and logged like a callback's
+                            self._callback_failed("dispatch", exc)
                     events = self._events
                     if events and events[0][0] < self._wake_ns:  # e.g. a zero-delay link's release
                         self._ring()
@@ -294,6 +302,9 @@ class ZenohBus(Bus):
         while not self._stopped:
             # the ring first, then the items: an item queued after this drain rings again
             doorbell.clear()
+            if self._inline_error is not None:
+                exc, self._inline_error = self._inline_error, None
+                raise exc
             # at most what is there now, and not past a due event: a process that falls behind
             # (an inbox that never empties) still runs its timers and link releases near their time
             for _ in range(inbox.qsize()):
