@@ -1,9 +1,6 @@
 """MemoryBus: exact link delays, determinism, validation on delivery, isolation of node errors,
 timers, the Node base's run/stop, and the per-sample cost."""
 
-import math
-import time
-
 import msgpack
 import pytest
 

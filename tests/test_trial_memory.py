@@ -8,7 +8,6 @@ import pytest
 
 from ddteleop.config import load_config
 from ddteleop.trial import run_memory_trial
-from services.common.memory_bus import MemoryBus
 
 MEASURE_KEYS = ("rms_on_path_m", "rms_off_path_m", "internal_force_on_N", "internal_force_off_N",
                 "pd_diff", "map_effort_W", "pd12_on", "pd12_off")
