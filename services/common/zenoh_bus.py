@@ -7,15 +7,17 @@ Zenoh thread that brought it, under that lock; any other is queued in the inbox,
 for the loop. Either way the rest is the same code under the same lock: decoding and validation,
 the links' delay lines (a heap keyed on release time, never a sleep in a callback), timers at
 wall-clock deadlines, and the node callbacks, so callbacks never overlap and a node never needs a
-lock of its own. Handling a sample where it arrives saves the wake-up of the loop's thread: ~0.05 ms
+lock of its own. Handling a sample where it arrives saves the wake-up of the loop's thread: ~0.04 ms
 per hop and a context switch per sample (docs/runtime.md); ``counters()["dispatch"]`` counts both
-ways. The loop waits on a ``Doorbell`` until the next deadline (the wait overshoots by ~65 us at normal
-priority here, ~15 us under SCHED_FIFO); ``spin_us > 0``
-spins the last stretch instead, for ticks within ~12 us of their deadline at ~0.07 core more per
-1 kHz loop. Off by default: under SCHED_FIFO the spin held the GIL against the Zenoh threads (hop
-p99 2.1 ms with a 150 us spin, 1.2 ms without) and cost ~0.1 core per 1 kHz process; at normal
-priority it did not lower the share of ticks more than 1 ms late (docs/runtime.md). Each pass handles at most the arrivals already in the inbox and stops
-early once an event is due, so a process that falls behind still runs its timers and releases.
+ways.
+
+The loop waits on a ``Doorbell`` until the next deadline (the wait overshoots by ~65 us at normal
+priority here, ~15 us under SCHED_FIFO); ``spin_us > 0`` spins the last stretch instead, for ticks
+within ~12 us of their deadline at ~0.07 core more per 1 kHz loop. Off by default: under SCHED_FIFO
+the spin held the GIL against the Zenoh threads (hop p99 2.1 ms with a 150 us spin, 1.2 ms without)
+and cost ~0.1 core per 1 kHz process; at normal priority it did not lower the share of ticks more
+than 1 ms late (docs/runtime.md). Each pass handles at most the arrivals already in the inbox and
+stops early once an event is due, so a process that falls behind still runs its timers and releases.
 
 ``now_ns()`` is ``time.time_ns()``: comparable across processes on one host, so ``recv_ns - t_ns``
 is a one-way latency. Control streams go out express at high priority (QoS from ``wire.STREAMS``).
