@@ -48,59 +48,56 @@ def _publisher(session, key):
                                      congestion_control=zenoh.CongestionControl.BLOCK)
 
 
-def _pong(endpoint: str, prefix: str, realtime_priority: int | None = None, mode: str = "client") -> int:
-    """The echo side (a child process): answer every ping at once with its stamps."""
+def _serve_ping(endpoint: str, prefix: str, ready_key: str, realtime_priority: int | None, mode: str,
+                make_callback) -> None:
+    """A child process's life: a session, a subscriber of the ping whose callback is
+    ``make_callback(session)`` (it may declare what it needs), a token at ``ready_key``, then
+    serve until SIGINT/SIGTERM and close everything."""
     if realtime_priority:
         set_realtime(realtime_priority)
     session = zenoh.open(zenoh_config(mode=mode, connect=[endpoint]))
     done = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: done.set())
-    pub = _publisher(session, f"{prefix}/pong")
-
-    def on_ping(sample):
-        t_recv = time.time_ns()
-        payload = sample.payload.to_bytes()
-        t_send, _, _ = _STAMP.unpack_from(payload)
-        pub.put(_STAMP.pack(t_send, t_recv, time.time_ns()) + payload[_STAMP.size:])
-
-    sub = session.declare_subscriber(f"{prefix}/ping", on_ping)
-    token = session.liveliness().declare_token(f"{prefix}/ready")
+    sub = session.declare_subscriber(f"{prefix}/ping", make_callback(session))
+    token = session.liveliness().declare_token(ready_key)
     try:
         while not done.wait(0.2):
             pass
     finally:
         token.undeclare()
         sub.undeclare()
-        pub.undeclare()
         session.close()
+
+
+def _pong(endpoint: str, prefix: str, realtime_priority: int | None = None, mode: str = "client") -> int:
+    """The echo side (a child process): answer every ping at once with its stamps."""
+    def make_callback(session):
+        pub = _publisher(session, f"{prefix}/pong")
+
+        def on_ping(sample):
+            t_recv = time.time_ns()
+            payload = sample.payload.to_bytes()
+            t_send, _, _ = _STAMP.unpack_from(payload)
+            pub.put(_STAMP.pack(t_send, t_recv, time.time_ns()) + payload[_STAMP.size:])
+        return on_ping
+
+    _serve_ping(endpoint, prefix, f"{prefix}/ready", realtime_priority, mode, make_callback)
     return 0
 
 
 def _listen(endpoint: str, prefix: str, index: int, realtime_priority: int | None = None, mode: str = "client") -> int:
     """A passive subscriber of the ping (a child process): stamps each, prints the one-way
     latencies (us) as JSON on SIGTERM."""
-    if realtime_priority:
-        set_realtime(realtime_priority)
-    session = zenoh.open(zenoh_config(mode=mode, connect=[endpoint]))
-    done = threading.Event()
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: done.set())
     one_way: list[int] = []
 
-    def on_ping(sample):
-        t_recv = time.time_ns()
-        one_way.append(t_recv - _STAMP.unpack_from(sample.payload.to_bytes())[0])
+    def make_callback(session):
+        def on_ping(sample):
+            t_recv = time.time_ns()
+            one_way.append(t_recv - _STAMP.unpack_from(sample.payload.to_bytes())[0])
+        return on_ping
 
-    sub = session.declare_subscriber(f"{prefix}/ping", on_ping)
-    token = session.liveliness().declare_token(f"{prefix}/ready/listener{index}")
-    try:
-        while not done.wait(0.2):
-            pass
-    finally:
-        token.undeclare()
-        sub.undeclare()
-        session.close()
+    _serve_ping(endpoint, prefix, f"{prefix}/ready/listener{index}", realtime_priority, mode, make_callback)
     print(json.dumps([t / 1e3 for t in one_way]), flush=True)
     return 0
 
