@@ -324,37 +324,42 @@ def test_timers_keep_ticking_while_the_inbox_never_empties(router, buses, reques
     assert t["max_late_ns"] < 30 * MS  # starved, it would be ~1 s late (every tick after the flood)
 
 
-def test_doorbell_wait_ends_at_its_timeout_when_nobody_rings():
-    """The wait the loop sleeps in must end at its deadline with no ring to come, for tiny timeouts
-    too, after a ring that was taken (SimpleQueue.get(timeout) waits for the next put there)."""
+def test_doorbell_wait_ends_at_its_timeout_when_nobody_rings(procs):
+    """The wait the loop sleeps in must end at its deadline with no ring to come, tiny timeouts
+    included, also when the thread is descheduled inside it. ``SimpleQueue.get(timeout)``, the
+    loop's first doorbell, then waits for the next put: sharing one CPU with a busy process, a
+    second of these waits hung it in 3 runs of 3, while this one finished them all."""
+    import threading
     bell = Doorbell()
     assert bell.wait(0.0) is False  # made unrung
     bell.ring()
     bell.ring()  # twice is once
     assert bell.wait(0.0) is True and bell.wait(0.0) is False
-    import threading
+
+    cpu = min(os.sched_getaffinity(0))
+    hog = procs.start([sys.executable, "-c", f"import os; os.sched_setaffinity(0, {{{cpu}}})\nwhile True: pass"])
     waits = []
 
     def tiny_waits():
-        for timeout in (1e-7, 1e-6, 1e-5, 1e-4):
-            for _ in range(200):
-                bell.ring()
-                bell.clear()
-                t = time.monotonic()
-                woken = bell.wait(timeout)
-                waits.append((woken, time.monotonic() - t))
+        os.sched_setaffinity(0, {cpu})  # this thread only: preempted by the hog at random points
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            bell.ring()
+            bell.clear()
+            t = time.monotonic()
+            woken = bell.wait(1e-6)
+            waits.append((woken, time.monotonic() - t))
 
     checker = threading.Thread(target=tiny_waits, daemon=True)  # the pitfall would hang it: no ring comes
     checker.start()
     checker.join(10.0)
-    assert not checker.is_alive() and len(waits) == 800
-    assert not any(woken for woken, _ in waits)
-    assert max(d for _, d in waits) < 0.05
-    woke = []
+    hog.kill()
+    assert not checker.is_alive()
+    assert len(waits) > 1000 and not any(woken for woken, _ in waits)
+    assert max(d for _, d in waits) < 0.5  # a scheduler slice or two beside the hog, not a hang
     t = time.monotonic()
     threading.Timer(0.05, bell.ring).start()
-    woke.append(bell.wait(5.0))
-    assert woke == [True] and time.monotonic() - t < 1.0  # a ring from another thread ends the wait
+    assert bell.wait(5.0) is True and time.monotonic() - t < 1.0  # a ring from another thread ends the wait
 
 
 def test_samples_are_handled_on_arrival_in_order_and_never_beside_the_loop(router, procs, buses, request):
