@@ -207,19 +207,16 @@ class ZenohBus(Bus):
                     except Exception as exc:  # noqa: BLE001 - not to be lost in Zenoh's thread
                         if self.strict:  # a node callback's exception (re-raised by strict): run() raises it
                             self._inline_error = exc
-                            self._ring()
+                            self._doorbell.ring()
                         else:  # a bug of the bus itself: counted and logged like a callback's
                             self._callback_failed("dispatch", exc)
                     events = self._events
                     if events and events[0][0] < self._wake_ns:  # e.g. a zero-delay link's release
-                        self._ring()
+                        self._doorbell.ring()
                     return
             finally:
                 lock.release()
         self._inbox.put((fn, args))
-        self._ring()
-
-    def _ring(self) -> None:
         self._doorbell.ring()
 
     def _start_timer(self, timer: Timer) -> None:
@@ -271,7 +268,7 @@ class ZenohBus(Bus):
         if self.stop_cause is None:
             self.stop_cause = cause
         self._stopped = True
-        self._ring()  # wake the loop if it is waiting
+        self._doorbell.ring()  # wake the loop if it is waiting
 
     def run(self, until_ns: int | None = None) -> None:
         """Run until ``stop()``, SIGINT/SIGTERM, or wall time ``until_ns``.
