@@ -82,7 +82,7 @@ def _pong(endpoint: str, prefix: str, realtime_priority: int | None = None, mode
             pub.put(_STAMP.pack(t_send, t_recv, time.time_ns()) + payload[_STAMP.size:])
         return on_ping
 
-    _serve_ping(endpoint, prefix, f"{prefix}/ready", realtime_priority, mode, make_callback)
+    _serve_ping(endpoint, prefix, f"{prefix}/ready/pong", realtime_priority, mode, make_callback)
     return 0
 
 
@@ -169,20 +169,17 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
                 del os.environ["ZENOH_RUNTIME"]
             else:
                 os.environ["ZENOH_RUNTIME"] = saved
-        ready = threading.Event()
-        live = session.liveliness().declare_subscriber(f"{prefix}/ready", lambda s: ready.set(), history=True)
-        if not ready.wait(15.0):
-            raise TimeoutError("pong process did not come up")
-        live.undeclare()
+        # the pong and every listener declare a token under {prefix}/ready/
+        wanted = {"pong"} | {f"listener{i}" for i in range(subscribers - 1)}
         up: set = set()
-        live = session.liveliness().declare_subscriber(f"{prefix}/ready/*", lambda s: up.add(str(s.key_expr)),
-                                                      history=True)
+        live = session.liveliness().declare_subscriber(
+            f"{prefix}/ready/*", lambda s: up.add(str(s.key_expr).rsplit("/", 1)[-1]), history=True)
         deadline = time.monotonic() + 15.0
-        while len(up) < subscribers - 1 and time.monotonic() < deadline:
+        while not wanted <= up and time.monotonic() < deadline:
             time.sleep(0.01)
         live.undeclare()
-        if len(up) < subscribers - 1:
-            raise TimeoutError(f"{subscribers - 1 - len(up)} listener process(es) did not come up")
+        if not wanted <= up:
+            raise TimeoutError(f"did not come up: {', '.join(sorted(wanted - up))}")
         if mode == "peer":  # the direct links, not the router's path, are what a peer's floor is
             deadline = time.monotonic() + 10.0
             while len(list(session.info.peers_zid())) < subscribers and time.monotonic() < deadline:
