@@ -240,11 +240,10 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
             if (out / "floor_during.json").exists():
                 floors["during"] = json.loads((out / "floor_during.json").read_text())
         floor("after")
+        m = json.loads((out / "metrics.json").read_text())
         # the processes that took master/state in this trial, and the launcher, which does too
-        if (out / "metrics.json").exists():
-            services = json.loads((out / "metrics.json").read_text())["services"]
-            fanout = 1 + sum(1 for doc in services.values() if doc.get("bus", {}).get("received", {}).get("master/state"))
-            floor("fanout", subscribers=fanout)
+        fanout = 1 + sum(1 for doc in m["services"].values() if doc.get("bus", {}).get("received", {}).get("master/state"))
+        floor("fanout", subscribers=fanout)
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -257,7 +256,6 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         err.close()
     load_after = os.getloadavg()
 
-    m = json.loads((out / "metrics.json").read_text())
     loop = m["loop"]
     hops = {"master/state -> launcher": loop["hop_overhead_ms"]["master/state"],
             f"slave/feedback -> launcher ({delay_ms:g} ms link)": loop["hop_overhead_ms"]["slave/feedback"]}
