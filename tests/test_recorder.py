@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.bus import LinkConfig
 from services.common.memory_bus import MemoryBus
@@ -263,7 +264,6 @@ def test_viewer_url_streams_the_same_recording(tmp_path):
     import os
     import shutil
     import signal
-    import socket
     import subprocess
     import sys
     import time
@@ -271,20 +271,12 @@ def test_viewer_url_streams_the_same_recording(tmp_path):
     from pathlib import Path
 
     rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     saved = tmp_path / "viewer.rrd"
     server = subprocess.Popen([rerun, "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                time.sleep(0.1)
+        wait_port(port, server, 20.0, what="the Rerun server")
         rec, pubs, bus = run_trial(tmp_path, 0.3, viewer_url=f"rerun+http://127.0.0.1:{port}/proxy")
         expected = Recording(tmp_path / "recording.rrd").stream_counts(SESSION)
         # the server writes as it receives, in its own time: a file that has begun may still lack
@@ -342,11 +334,7 @@ def test_from_args_builds_the_trial_recorder(tmp_path, monkeypatch):
 
 
 def test_an_unreachable_viewer_does_not_cost_the_file(tmp_path):
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]  # nothing listens here
+    port = free_port()  # nothing listens here
     rec, pubs, bus = run_trial(tmp_path, 0.2, viewer_url=f"rerun+http://127.0.0.1:{port}/proxy")
     assert rec.closed
     assert Recording(tmp_path / "recording.rrd").stream_counts(SESSION)["master/state"] == pubs.sent["master/state"]
