@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -329,7 +330,6 @@ def test_doorbell_wait_ends_at_its_timeout_when_nobody_rings(procs):
     included, also when the thread is descheduled inside it. ``SimpleQueue.get(timeout)``, the
     loop's first doorbell, then waits for the next put: sharing one CPU with a busy process, a
     second of these waits hung it in 3 runs of 3, while this one finished them all."""
-    import threading
     bell = Doorbell()
     assert bell.wait(0.0) is False  # made unrung
     bell.ring()
@@ -367,7 +367,6 @@ def test_samples_are_handled_on_arrival_in_order_and_never_beside_the_loop(route
     and a 240 Hz timer (the slave's shape). Most samples run on the Zenoh thread as they arrive,
     yet no two callbacks ever overlap, each subscription sees the samples in order, the timer
     keeps its rate, and the link releases everything on time."""
-    import threading
     session = session_name(request)
     bus = buses(session, router, links={"command": LinkConfig(delay_ms=20.0)})
     busy = [False]
@@ -415,7 +414,6 @@ def test_samples_are_handled_on_arrival_in_order_and_never_beside_the_loop(route
 def test_a_callback_error_on_arrival_is_counted_or_raised_by_run_when_strict(router, buses, request):
     """A node callback that raises on the Zenoh thread's path: counted and logged as on the loop's;
     with ``strict`` (node tests), ``run()`` raises it, as it would from the loop."""
-    import threading
     payload = wire.encode("master/command", {"publisher": "m", "seq": 0, "t_ns": 1},
                           {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0]})
 
