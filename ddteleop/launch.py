@@ -23,6 +23,7 @@ from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
 from services.common.orphans import die_with_parent
 
+from .accounting import accounting, failure as accounting_failure
 from .ports import ChildDied, endpoint_host_port, wait_port
 
 log = logging.getLogger("ddteleop.launch")
@@ -230,6 +231,7 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
             interrupted = bus.stop_cause or "signal"
             conductor.failure = f"interrupted ({interrupted})"
             conductor.finish(conductor.failure)
+        bus.publish_ends()  # launcher/trial is done: the recorder need not wait for more of it
 
         # every service ends by itself on the stop sample; the recorder after flushing its file
         def wait_gone(names, timeout_s):
@@ -262,6 +264,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
             exit_delays = dict(token_delays)
         node_summaries = _read_summaries(summaries, services, wait_s=0.0 if conductor.failure else SUMMARY_WAIT_S)
         metrics = full_metrics(conductor, node_summaries, {"conductor": bus.counters()}, config, wall)
+        if "recorder" in services:
+            metrics["accounting"] = accounting(node_summaries, bus.counters())
         metrics["host"] = host
         metrics["degraded"] = degradation(metrics["loop"]["late_share"], host)
     finally:
@@ -281,6 +285,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     slow = [n for n in others if exit_delays.get(n, math.inf) > grace_s]
     if not failure and slow:
         failure = f"did not exit within {grace_s:.3g} s of the end: " + ", ".join(slow)
+    if not failure and "accounting" in metrics:
+        failure = accounting_failure(metrics["accounting"])
     metrics["failure"] = failure
     if "recorder" in services:
         metrics["recording"] = str(out / "recording.rrd")

@@ -346,6 +346,13 @@ def summary_text(metrics: dict) -> str:
         f"loop: late share {f(loop.get('late_share'), fmt='{:.4f}')}   round trip p50 {f(loop.get('round_trip_p50_ms'), ' ms')} "
         f"(requested {f(loop.get('requested_round_trip_ms'), ' ms', fmt='{:.1f}')})",
     ]
+    acc = metrics.get("accounting")
+    if acc and acc.get("checked"):
+        rows = acc["streams"].values()
+        sent, recorded = sum(r["sent"] for r in rows), sum(r["recorded"] for r in rows)
+        before = sum(r["before_recorder"] for r in rows)
+        lines.append(f"recording: {recorded} of {sent} samples sent ({before} before the recorder was up), "
+                     f"{acc['unexplained']} unaccounted for")
     if metrics.get("host"):
         lines += describe_host_noise(metrics["host"])
     bad = metrics.get("degraded")

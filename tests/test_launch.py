@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from ddteleop.ports import free_port, wait_port
+from services.common import wire
 from services.common.host_noise import allowance_ms
 from services.evaluation import TRIAL_FIELDS, evaluate_trial
 
@@ -308,22 +309,34 @@ def test_each_condition_closes_the_loop_and_every_service_exits_in_time(trials, 
     assert 2 * delay_ms <= loop["round_trip_p50_ms"] <= 2 * delay_ms + 1.0 + SLAVE_STEP_MS + 2.0 + host_ms, m["host"]
 
 
-@pytest.mark.xfail(strict=False, reason="known loss, issue 12: a recorder that falls behind (normal priority, "
-                   "a noisy host) misses the tail of streams whose publishers have closed, and gaps besides")
 @pytest.mark.parametrize("condition", list(CONDITIONS))
 def test_the_recorder_holds_every_sample_of_each_launched_trial(trials, condition):
-    """What each service published is in the recording (a service may publish before the recorder is
-    up: those count as missing at the start). Fails on a busy host (2 of 3 fresh-clone runs under
-    stall.py, one of 3 plain on a noisy host): reported as xfailed until issue 12 makes it hold."""
+    """What each service published is in the recording, however far the recorder fell behind: it
+    waits for every publisher's end-of-stream count (a service may publish before the recorder is
+    up: those are counted apart). metrics.json's accounting says so, stream by stream."""
     run, code, _, _ = trials(condition)
     assert code == 0, run.err_text()
-    s = run.metrics()["services"]
-    sent = {k: v for n in SERVICES for k, v in s[n]["bus"]["sent"].items()}
+    m = run.metrics()
+    s = m["services"]
     rec = s["recorder"]["node"]
+    assert rec["drain_end"] == "complete" and rec["drain_waited_for"] == {}, (rec["drain_end"], rec["lag_ms"])
+    acc = m["accounting"]
+    assert acc["checked"] and acc["unexplained"] == 0, acc
+    sent = {k: v for n in SERVICES for k, v in s[n]["bus"]["sent"].items()}
     for stream in ("master/state", "master/command", "operator/hand_force", "slave/feedback", "slave/links",
                    "assist/state"):
-        missing = rec["gaps"].get(stream, {}).get("missing", 0)
-        assert rec["samples"][stream] + missing == sent[stream], (stream, rec["gaps"], rec["lag_ms"])
+        row = acc["streams"][stream]
+        assert row["sent"] == sent[stream] > 0, stream
+        assert row["recorded"] + row["before_recorder"] == sent[stream], (stream, row)
+        assert rec["samples"][stream] == row["recorded"], stream
+        # the master, assist and conductor publish only once the trial runs, when the recorder is up
+        assert row["before_recorder"] == 0 or stream.split("/")[0] in ("operator", "slave"), (stream, row)
+        assert row["congestion_dropped"] == 0, (stream, row)
+    # every service's end marker arrived, with the count its bus reports
+    for name in SERVICES:
+        for stream, n in s[name]["bus"]["sent"].items():
+            if stream in wire.DATA_STREAMS:
+                assert rec["ends"][f"{name} {stream}"] == n, (name, stream)
 
 
 def test_links_hold_their_delay_from_0_to_500_ms_over_a_running_trial(trials):
@@ -351,6 +364,24 @@ def test_links_hold_their_delay_from_0_to_500_ms_over_a_running_trial(trials):
         assert np.median(added) - requested <= 0.5 + host_ms, m["host"]
         assert np.median(end_to_end) - requested <= 1.0 + 0.5 + host_ms, m["host"]
     assert counters["link_dropped"] == {"d0": 0, "d100": 0, "d500": 0}
+
+
+def test_every_sample_is_accounted_for_with_loss_and_jitter_on_the_links(launches, tmp_path):
+    """1 % loss and 5 ms jitter on every link: the recorder (before the links) still holds every
+    sample, and the injected loss is reported per link as exactly what the services behind it lost."""
+    run = launches(tmp_path / "lossy", "--jitter-ms", "5", "--loss", "0.01", delay_ms=50.0, duration_s=3.0)
+    code = run.wait(timeout_s=180)
+    assert code == 0, run.err_text()
+    m = run.metrics()
+    acc = m["accounting"]
+    assert acc["checked"] and acc["unexplained"] == 0, acc
+    s = m["services"]
+    assert s["recorder"]["node"]["drain_end"] == "complete"
+    # the slave behind the command link, the master behind feedback, the operator behind video
+    lost = acc["streams"]["master/command"]["lost_on_link"]["command"]
+    assert lost == s["slave"]["bus"]["link_dropped"]["command"] > 0
+    assert acc["streams"]["slave/feedback"]["lost_on_link"] == {
+        "feedback": s["master"]["bus"]["link_dropped"]["feedback"], "video": s["operator"]["bus"]["link_dropped"]["video"]}
 
 
 def test_ctrl_c_stops_the_trial_in_order_and_leaves_no_process(launches, tmp_path):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from ddteleop.accounting import accounting, failure as accounting_failure
 from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.bus import LinkConfig
@@ -374,3 +375,83 @@ def test_link_gaps_equal_the_injected_drops(tmp_path, drain_quiet_s):
             assert sum(g["missing"] for g in mine) <= dropped[link]
     # feedback and video carry the same stream but are different links: they lose different samples
     assert set(behind.seqs["feedback"]) != set(behind.seqs["video"])
+
+
+class LateTail:
+    """Not a Node (it does not stop the bus on the stop): 1 kHz master/state for ``duration_s``,
+    whose last ``held`` samples reach the recorder only ``late_s`` after the trial's stop, as
+    samples still waiting in a starved recorder's socket do; then (``ends``) its end markers."""
+
+    def __init__(self, duration_s=0.5, held=50, late_s=1.0, ends=True):
+        self.duration_ns, self.held, self.late_ns, self.ends = int(duration_s * 1e9), held, int(late_s * 1e9), ends
+
+    def attach(self, bus):
+        self.bus = bus
+        self.trial_pub = bus.publisher("launcher", "trial")
+        self.pub = bus.publisher("master", "state")
+        n = int(self.duration_ns / 1e6)
+        bus.call_at(0, lambda t: self.trial_pub.put({"state": "run", "condition": "Tk", "reason": "start"}))
+        for i in range(n - self.held):
+            bus.call_at(i * 1_000_000, lambda t: self.pub.put(sample_fields("master/state", self.pub.seq)))
+        bus.call_at(self.duration_ns, lambda t: self.trial_pub.put({"state": "stop", "condition": "Tk", "reason": "done"}))
+        for i in range(self.held):
+            bus.call_at(self.duration_ns + self.late_ns + i, lambda t: self.pub.put(sample_fields("master/state", self.pub.seq)))
+        if self.ends:  # the publisher's counts: sent, the tail still on its way
+            bus.call_at(self.duration_ns + 1, lambda t: self._ends(n))
+        self.sent = n
+
+    def _ends(self, n):
+        self.bus.publisher("master", "master/end").put({"of_stream": "master/state", "sent": n})
+        self.bus.publisher("launcher", "launcher/end").put({"of_stream": "launcher/trial", "sent": 2})
+
+
+@pytest.mark.parametrize("ends", [True, False])
+def test_the_recorder_waits_for_every_publishers_end_of_stream_count(tmp_path, ends):
+    """A tail that arrives 1 s after the stop, with 0.3 s of quiet before it: with the publisher's
+    end markers the recorder waits for it and records every sample ("complete"); without them it
+    gives up after the quiet spell, says so and names what it waited for (presence is not known on
+    the memory bus, so the publisher may have died)."""
+    late = LateTail(ends=ends)
+    rconf = RecorderConfig(rrd_path=str(tmp_path / "recording.rrd"), drain_quiet_s=0.3, drain_max_s=5.0)
+    bus = MemoryBus(SESSION, strict=True)
+    rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
+    rec.attach(bus)
+    late.attach(bus)
+    bus.run(until_ns=int(10e9))
+    assert rec.closed
+    s = rec.summary()
+    if ends:
+        assert s["drain_end"] == "complete" and s["drain_waited_for"] == {}
+        assert s["samples"]["master/state"] == late.sent
+        assert s["ends"] == {"launcher launcher/trial": 2, "master master/state": late.sent}
+        # closed (and stopped the bus) at its first check after the tail came (every flush period)
+        tail_ns = late.duration_ns + late.late_ns + late.held - 1
+        assert tail_ns < bus.now_ns() <= tail_ns + rconf.flush_period_s * 1e9
+        assert Recording(tmp_path / "recording.rrd").stream_counts()["master/state"] == late.sent
+    else:
+        assert s["drain_end"] == "quiet"
+        assert s["samples"]["master/state"] == late.sent - late.held
+        assert s["drain_waited_for"] == {"master master/state": "no end marker", "launcher launcher/trial": "no end marker"}
+
+
+def test_a_count_never_reached_closes_at_drain_max_and_is_unaccounted_for(tmp_path):
+    """The tail never comes (held back past drain_max_s): the recorder closes at drain_max_s
+    ("timeout"), names the samples in flight, and the accounting of the trial says how many."""
+    late = LateTail(held=20, late_s=30.0)
+    rconf = RecorderConfig(rrd_path=str(tmp_path / "recording.rrd"), drain_quiet_s=0.3, drain_max_s=2.0)
+    bus = MemoryBus(SESSION, strict=True)
+    rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
+    rec.attach(bus)
+    late.attach(bus)
+    bus.run(until_ns=int(10e9))
+    s = rec.summary()
+    assert rec.closed and s["drain_end"] == "timeout"
+    assert s["drain_waited_for"] == {"master master/state": f"20 of {late.sent} in flight"}
+    summaries = {"recorder": {"node": s}, "master": {"service": "master", "bus": {"sent": {"master/state": late.sent}}}}
+    acc = accounting(summaries, {"sent": {"launcher/trial": 2}})
+    row = acc["streams"]["master/state"]
+    assert acc["checked"] and acc["unexplained"] == 20
+    assert row == {"sent": late.sent, "recorded": late.sent - 20, "before_recorder": 0, "congestion_dropped": 0,
+                   "unexplained": 20}
+    assert acc["streams"]["launcher/trial"]["unexplained"] == 0
+    assert "master/state +20" in accounting_failure(acc)

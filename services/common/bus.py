@@ -226,6 +226,7 @@ class Bus(ABC):
         self._events: list = []  # heap of (t_ns, insertion, fn, arg)
         self._counter = itertools.count()
         self._sent: dict[str, int] = {}
+        self._ends_published = False
         self._dropped: dict[str, dict[str, int]] = {}
         self._link_dropped: dict[str, int] = {name: 0 for name in self.links}
         self._callback_errors: dict[str, int] = {}
@@ -322,6 +323,24 @@ class Bus(ABC):
             "delivered_late_ns": {"count": n, "mean": total / n if n else 0.0, "max": mx, "over_1ms": over},
             "timers": {t.name: t.stats() for t in self._timers},
         }
+
+    def publish_ends(self) -> int:
+        """After this bus's last sample: one end-of-stream marker (``<service>/end``, ``of_stream``,
+        ``sent``) per stream each of its publishers published, so a consumer that lags knows how
+        many samples are still on their way to it. Once: a later call sends nothing. Returns how many
+        markers were sent."""
+        if self._ends_published:
+            return 0
+        self._ends_published = True
+        data = [p for p in self._publishers if p.stream in wire.DATA_STREAMS]
+        enders: dict[tuple[str, str], Publisher] = {}
+        for pub in data:
+            end = wire.end_stream(pub.stream)
+            ender = enders.get((pub.service, end))
+            if ender is None:
+                ender = enders[(pub.service, end)] = self.publisher(pub.service, end, express=False)
+            ender.put({"of_stream": pub.stream, "sent": pub.seq})
+        return len(data)
 
     def stop(self, cause: str = "stop") -> None:
         """End ``run()`` (see the subclass for exactly when)."""

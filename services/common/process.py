@@ -19,7 +19,8 @@ composes with the trial configuration flags of ``ddteleop.cli``):
 
 ``run_node_process(node, args)`` builds the bus, attaches the node, declares its presence (after
 ``attach``, so a launcher that sees the token knows the subscriptions exist), runs until the trial's
-stop or SIGINT/SIGTERM, writes the summary, closes the session and returns 0.
+stop or SIGINT/SIGTERM, publishes the end-of-stream markers (``Bus.publish_ends``), writes the
+summary, closes the session and returns 0.
 """
 
 from __future__ import annotations
@@ -144,6 +145,10 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
                 if close is not None:
                     close()
             finally:
+                try:
+                    bus.publish_ends()  # after the last sample: what a lagging recorder still has to wait for
+                except Exception:  # noqa: BLE001 - a session already gone: the summary is still written
+                    log.exception("%s: publishing the end-of-stream markers failed", node.name)
                 _write_summary(getattr(args, "summary_out", None), node, bus, session)
                 bus.close()  # must happen before the interpreter exits: an open session hangs the exit
     finally:

@@ -588,6 +588,32 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
         }),
 ]}
 
+# The data streams, before the end-of-stream markers are added to STREAMS below.
+DATA_STREAMS: tuple[str, ...] = tuple(STREAMS)
+
+
+def end_stream(stream: str) -> str:
+    """The end-of-stream marker stream of ``stream``'s service: ``master/state`` -> ``master/end``."""
+    return f"{STREAMS[stream].publisher}/end"
+
+
+# One end-of-stream stream per publishing service, under that service's own keys (so the secure
+# profile's per-identity access control covers it unchanged). A consumer that falls behind (the
+# recorder) learns from it how many samples are still in flight, and waits for exactly those
+# instead of guessing from a quiet spell, which a starved process mistakes for the end.
+END_STREAMS: tuple[str, ...] = tuple(sorted({f"{STREAMS[s].publisher}/end" for s in DATA_STREAMS}))
+for _name in END_STREAMS:
+    STREAMS[_name] = StreamSpec(
+        _name, _name.split("/")[0], "once per stream, after its last sample", priority="data",
+        doc="End of stream: sent once per stream a publisher published, after the stream's last sample, "
+            "when the publisher stops (`services/common/bus.py` `Bus.publish_ends`).",
+        fields={
+            "of_stream": Text("the stream that ended",
+                              choices=tuple(s for s in DATA_STREAMS if STREAMS[s].publisher == _name.split("/")[0])),
+            "sent": Int(0, _INT_MAX, "-", "samples the publisher sent on it (its last seq + 1)"),
+        })
+del _name
+
 
 # --------------------------------------------------------------------------- keys
 
@@ -806,6 +832,10 @@ def wire_markdown() -> str:
         f"- Presence (Zenoh liveliness tokens): `{KEY_PREFIX}/<session>/presence/<service>`.",
         "- `<session>` and `<service>` are non-empty, at most "
         f"{MAX_NAME_LEN} characters, without `/ * $ # ?` or spaces.",
+        "- End of stream: when a publisher stops, after its last sample it sends one `<service>/end`",
+        "  sample per stream it published (`of_stream`, `sent` = its last seq + 1). A consumer that falls",
+        "  behind (the recorder) waits for exactly that many; a stand-in that sends none is waited for",
+        "  until its presence token goes, or at most the recorder's `drain_max_s`.",
         "",
         "## Encoding",
         "",

@@ -6,9 +6,11 @@ Arrow record batch when it has ``min_batch_rows`` rows or its oldest row is ``ma
 (checked every ``flush_period_s``), or at ``max_batch_rows``. It derives the 2D task view and the
 3D scene at the display rate (``display.py``), logs sequence gaps as events, the bus's drop counts,
 the configured link delays ("injected delay") and its own lag, and sends the blueprint
-(``layout.py``) once. On the trial's ``stop`` it keeps recording until the streams have been quiet
-for ``drain_quiet_s`` (samples still in flight), then flushes, closes ``recording.rrd`` and stops
-the bus. ``RERUN=off`` turns logging off: the node still runs and counts.
+(``layout.py``) once. On the trial's ``stop`` it keeps recording until every stream it heard from
+has ended: each publisher sends an end-of-stream marker (``<service>/end``: how many samples it
+sent) after its last sample, and the recorder waits until it has them all (``_check_drain``); then
+it flushes, closes ``recording.rrd`` and stops the bus. ``RERUN=off`` turns logging off: the node
+still runs and counts.
 
 Each delayed stream is also received through each of its links (``STREAM_LINKS``), as the services
 behind the link receive it; the link's loss is keyed on the sample, so those views lose exactly
@@ -112,6 +114,7 @@ class _Gaps:
         self.events: dict[str, int] = {}
         self.missing: dict[str, int] = {}
         self.reordered: dict[str, int] = {}
+        self.missing_within: dict[tuple[str, str], int] = {}  # (stream, publisher): after its first sample
 
     def check(self, stream: str, publisher: str, seq: int):
         """None, or ``(first_missing_seq, missing, at_start)`` for a gap before this sample."""
@@ -129,9 +132,12 @@ class _Gaps:
             return None
         return (prev + 1, seq - prev - 1, False)
 
-    def note(self, stream: str, missing: int) -> None:
+    def note(self, stream: str, missing: int, publisher: str | None = None, at_start: bool = True) -> None:
         self.events[stream] = self.events.get(stream, 0) + 1
         self.missing[stream] = self.missing.get(stream, 0) + missing
+        if not at_start:
+            key = (stream, publisher)
+            self.missing_within[key] = self.missing_within.get(key, 0) + missing
 
 
 class RecorderNode(Node):
@@ -151,6 +157,7 @@ class RecorderNode(Node):
         self.rec = None
         self.closed = False
         self.samples: dict[str, int] = {s: 0 for s in wire.STREAMS}
+        self.received: dict[str, dict[str, int]] = {}  # stream -> publisher -> samples
         self.logged: dict[str, int] = {s: 0 for s in wire.STREAMS}
         self.gaps = _Gaps()
         self._gap_rows: list[tuple] = []
@@ -170,6 +177,11 @@ class RecorderNode(Node):
         self._stop_started = None
         self._drain_count = -1
         self._drain_since_ns = 0
+        self.ends: dict[tuple[str, str], int] = {}  # (publisher, stream) -> samples sent, from its end marker
+        self._presence_known = False
+        self._gone: set[str] = set()  # services whose presence token vanished
+        self.drain_end: str | None = None  # how the drain after the stop ended
+        self.drain_waited_for: dict[str, str] = {}  # what was still unfinished when it ended
         self._state_ns = -(2**62)
         self._cpu0 = self._wall0 = None
         self._cpu_s = self._wall_s = None
@@ -227,6 +239,12 @@ class RecorderNode(Node):
         self.callbacks = {stream: self._callback(stream) for stream in wire.STREAMS}
         for stream, callback in self.callbacks.items():
             bus.subscribe(stream, callback)
+        for stream in wire.END_STREAMS:
+            bus.subscribe(stream, self._on_end)
+        watch = getattr(bus, "watch_presence", None)
+        if watch is not None:  # who left: a publisher that died sends no end marker
+            self._presence_known = True
+            watch(self._on_presence)
         for stream, links in STREAM_LINKS.items():  # after the direct ones: those see a sample first
             for link in links:
                 if link in bus.links:
@@ -279,10 +297,12 @@ class RecorderNode(Node):
         append = samples.append
         last = self.gaps.last.setdefault(stream, {})
         counts = self.samples
+        by_publisher = self.received.setdefault(stream, {})
         max_rows = self.config.max_batch_rows
 
         def on_sample(sample):
             counts[stream] += 1
+            by_publisher[sample.publisher] = by_publisher.get(sample.publisher, 0) + 1
             seq = sample.seq
             prev = last.get(sample.publisher)
             if prev is not None and seq == prev + 1:
@@ -347,7 +367,7 @@ class RecorderNode(Node):
 
     def _note_gap(self, sample, gap) -> None:
         first, missing, at_start = gap
-        self.gaps.note(sample.stream, missing)
+        self.gaps.note(sample.stream, missing, sample.publisher, at_start)
         self._gap_rows.append((sample.t_ns, sample.seq, sample.stream, sample.publisher, first, missing, at_start))
         log.warning("%s from %s: %d sample(s) missing before seq %d%s", sample.stream, sample.publisher, missing,
                     sample.seq, " (at the start)" if at_start else "")
@@ -471,16 +491,72 @@ class RecorderNode(Node):
         if self.config.drain_quiet_s == 0:
             self.bus.call_at(self._stop_ns, self._finish)
 
+    def _on_end(self, sample) -> None:
+        self.ends[(sample.publisher, sample.fields["of_stream"])] = sample.fields["sent"]
+        if self._stop_ns is not None:
+            self._check_drain(self.bus.now_ns())
+
+    def _on_presence(self, service: str, alive: bool) -> None:
+        (self._gone.discard if alive else self._gone.add)(service)
+
+    def unfinished(self) -> dict[str, str]:
+        """``{"publisher stream": why}`` for each stream whose end this recorder has not reached: a
+        publisher it heard from without an end marker, or a marker's count not yet received."""
+        waiting = {}
+        for stream in wire.DATA_STREAMS:
+            for publisher, seq in self.gaps.last.get(stream, {}).items():
+                if (publisher, stream) not in self.ends:
+                    waiting[f"{publisher} {stream}"] = "no end marker" + (" (left)" if publisher in self._gone else "")
+        for (publisher, stream), sent in self.ends.items():
+            last = self.gaps.last.get(stream, {}).get(publisher, -1)
+            if last + 1 < sent:
+                waiting[f"{publisher} {stream}"] = f"{sent - last - 1} of {sent} in flight"
+        return waiting
+
+    def stream_stats(self) -> dict:
+        """``{stream: {publisher: {received, first_seq, last_seq, missing_within, end_sent}}}``:
+        ``missing_within`` the sequence gaps after its first sample, ``end_sent`` its end marker's
+        count (None: no marker arrived)."""
+        out: dict = {}
+        for stream in wire.DATA_STREAMS:
+            for publisher, n in self.received.get(stream, {}).items():
+                out.setdefault(stream, {})[publisher] = {
+                    "received": n, "first_seq": self.gaps.first.get(stream, {}).get(publisher),
+                    "last_seq": self.gaps.last.get(stream, {}).get(publisher),
+                    "missing_within": self.gaps.missing_within.get((stream, publisher), 0),
+                    "end_sent": self.ends.get((publisher, stream))}
+        for (publisher, stream), sent in self.ends.items():
+            if publisher not in out.get(stream, {}):
+                out.setdefault(stream, {})[publisher] = {"received": 0, "first_seq": None, "last_seq": None,
+                                                         "missing_within": 0, "end_sent": sent}
+        return out
+
     def _check_drain(self, now_ns: int) -> None:
+        """After the stop: close once every stream heard from has reached the count its end marker
+        gave; a publisher that left without a marker (it died) is given up on after a quiet spell
+        of ``drain_quiet_s``, and so is every publisher where presence is not known; in any case
+        close at ``drain_max_s``. A live publisher is waited for: a quiet spell alone is what a
+        recorder starved of CPU sees while samples still wait in its socket."""
         if self.closed:
             return
         total = sum(self.samples.values())
         if total != self._drain_count:
             self._drain_count, self._drain_since_ns = total, now_ns
         quiet = now_ns - self._drain_since_ns >= self.config.drain_quiet_s * 1e9
-        overdue = now_ns - self._stop_ns >= self.config.drain_max_s * 1e9
-        if quiet or overdue:
-            self._finish(now_ns)
+        waiting = self.unfinished()
+        blocking = {k: v for k, v in waiting.items()
+                    if not (quiet and v.startswith("no end marker") and (v.endswith("(left)") or not self._presence_known))}
+        if not blocking:
+            self.drain_end = "complete" if not waiting else "quiet"
+        elif now_ns - self._stop_ns >= self.config.drain_max_s * 1e9:
+            self.drain_end = "timeout"
+        else:
+            return
+        self.drain_waited_for = waiting
+        if waiting:
+            log.warning("recorder closing (%s) with unfinished streams: %s", self.drain_end,
+                        "; ".join(f"{k}: {v}" for k, v in sorted(waiting.items())))
+        self._finish(now_ns)
 
     def _finish(self, now_ns=None) -> None:
         try:
@@ -545,6 +621,13 @@ class RecorderNode(Node):
             "cpu_share": (self._cpu_s / self._wall_s) if self._wall_s else None,
             "lag_ms": lag_stats(self.lag_t_s, self.lag_ms, window_s=2 * self.config.max_batch_age_s),
             "close_s": self.close_s,
+            # after the stop: "complete" (every end marker's count received), "quiet" (given up on a
+            # publisher without a marker after a quiet spell), "timeout" (drain_max_s)
+            "drain_end": self.drain_end,
+            "drain_waited_for": dict(self.drain_waited_for),
+            "ends": {f"{p} {s}": n for (p, s), n in sorted(self.ends.items())},
+            # per stream and publisher, what the accounting needs (ddteleop/accounting.py)
+            "streams": self.stream_stats(),
             "drain_s": (time.perf_counter() - self._stop_started - (self.close_s or 0.0))
             if self._stop_started is not None and self.closed else None,
         })
