@@ -137,6 +137,29 @@ def test_bad_payloads_are_dropped_counted_and_never_delivered():
     assert c["received"]["master/command"] == 1 and c["delivered"]["master/command"] == 1
 
 
+def test_a_seq_not_above_its_publishers_last_is_dropped_and_a_restart_or_second_publisher_is_an_event():
+    """Per publisher and stream: a duplicate or a replayed (older) seq never reaches a callback and is
+    counted as stale_seq; seq 0 again is a restart (delivered, counted); a second publisher on the
+    stream is listed; another publisher's seqs are its own."""
+    bus = MemoryBus("t")
+    got = []
+    bus.subscribe("master/command", lambda s: got.append((s.publisher, s.seq)))
+
+    def cmd(publisher, seq):
+        return wire.encode("master/command", {"publisher": publisher, "seq": seq, "t_ns": 0},
+                           {"position_m": ZERO, "velocity_m_s": ZERO, "energy_in_J": 0.0})
+
+    for publisher, seq in [("m", 0), ("m", 1), ("m", 1), ("m", 3), ("m", 2), ("m", 3), ("x", 1), ("m", 4),
+                           ("m", 0), ("m", 1), ("x", 1)]:
+        bus.inject("master/command", cmd(publisher, seq))
+    bus.run(until_ns=10 * MS)
+    assert got == [("m", 0), ("m", 1), ("m", 3), ("x", 1), ("m", 4), ("m", 0), ("m", 1)]
+    c = bus.counters()
+    assert c["dropped"] == {"master/command": {"stale_seq": 4}}
+    assert c["publishers"] == {"master/command": ["m", "x"]}
+    assert c["restarts"] == {"master/command": {"m": 1}}
+
+
 def test_publishing_garbage_raises_in_the_publisher_and_sends_nothing():
     bus = MemoryBus("t")
     got = []

@@ -13,7 +13,11 @@ goes on, because one bug must not take down the robot link).
     {"sent":        {stream: n},              # samples this bus published
      "received":    {stream: n},              # valid samples decoded, per subscription
      "delivered":   {stream: n},              # handed to a callback (after the link, if any)
-     "dropped":     {stream: {reason: n}},    # invalid payloads (reasons: wire.REASONS)
+     "dropped":     {stream: {reason: n}},    # invalid payloads (reasons: wire.REASONS), and
+                                              # STALE_SEQ: a seq not above its publisher's last
+     "publishers":  {stream: [name, ...]},    # who was heard on each stream, in order: a second
+                                              # one on a stream is logged as an event
+     "restarts":    {stream: {publisher: n}}, # seq back to 0: the publisher started again
      "link_dropped": {link: n},               # samples the link's emulated loss lost, each once
                                               # (however many subscriptions of this bus are behind it)
      "link_pending": {link: n},               # in a delay line right now
@@ -42,6 +46,9 @@ from .delay import DelayLine
 log = logging.getLogger("ddteleop.bus")
 
 LATE_NS = 1_000_000  # a tick or release more than 1 ms after its time counts as late
+# the drop reason of a sample whose seq is not above the last one from its publisher on its
+# stream: a duplicate, a replay, or a reordering no link here makes (a delay line keeps order)
+STALE_SEQ = "stale_seq"
 
 
 class Sample(NamedTuple):
@@ -228,6 +235,9 @@ class Bus(ABC):
         self._sent: dict[str, int] = {}
         self._ends_published = False
         self._dropped: dict[str, dict[str, int]] = {}
+        self._last_seq: dict[tuple[str, str], int] = {}  # (stream, publisher) -> last seq accepted
+        self._publishers_heard: dict[str, list[str]] = {}
+        self._restarts: dict[str, dict[str, int]] = {}
         self._link_dropped: dict[str, int] = {name: 0 for name in self.links}
         self._callback_errors: dict[str, int] = {}
         self._late = [0, 0, 0, 0]  # count, sum_ns, max_ns, over_1ms
@@ -318,6 +328,8 @@ class Bus(ABC):
             "delivered": delivered,
             "dropped": {k: dict(v) for k, v in self._dropped.items()},
             "link_dropped": dict(self._link_dropped),
+            "publishers": {k: list(v) for k, v in self._publishers_heard.items()},
+            "restarts": {k: dict(v) for k, v in self._restarts.items()},
             "link_pending": pending,
             "callback_errors": dict(self._callback_errors),
             "delivered_late_ns": {"count": n, "mean": total / n if n else 0.0, "max": mx, "over_1ms": over},
@@ -398,8 +410,16 @@ class Bus(ABC):
         copy of the fields, so a node that modifies what it received cannot change what another
         one sees."""
         spec, subs, head, fields = arg
-        last = subs[-1]
         publisher, seq, t_ns = head
+        seen = self._last_seq.get((spec.name, publisher))
+        if seen is None or seq > seen or seq == 0:
+            self._last_seq[(spec.name, publisher)] = seq
+            if seen is None or seq == 0:
+                self._new_sequence(spec.name, publisher, seen)
+        else:
+            self._drop_stale(spec.name, publisher, seq, seen)
+            return
+        last = subs[-1]
         lost = ()  # links that lost this sample (the loss is keyed on it: the same for each subscription)
         for sub in subs:
             # copies are made before any callback can touch the original, which goes to the last
@@ -473,6 +493,26 @@ class Bus(ABC):
             s[2] = late_ns
         if late_ns > LATE_NS:
             s[3] += 1
+
+    def _new_sequence(self, stream: str, publisher: str, seen) -> None:
+        """A publisher's first sample on ``stream`` (a second publisher there is an event), or its
+        seq back at 0 (``seen`` not None: it started again, e.g. a restarted process)."""
+        if seen is None:
+            names = self._publishers_heard.setdefault(stream, [])
+            names.append(publisher)
+            if len(names) > 1:
+                log.warning("%s: a second publisher, %r (after %s)", stream, publisher, ", ".join(map(repr, names[:-1])))
+        else:
+            per = self._restarts.setdefault(stream, {})
+            per[publisher] = per.get(publisher, 0) + 1
+            self._rlog(("restart", stream, publisher), logging.WARNING,
+                       "%s from %r: seq back to 0 after %d (the publisher started again)", stream, publisher, seen)
+
+    def _drop_stale(self, stream: str, publisher: str, seq: int, seen: int) -> None:
+        per = self._dropped.setdefault(stream, {})
+        per[STALE_SEQ] = per.get(STALE_SEQ, 0) + 1
+        self._rlog(("drop", stream, STALE_SEQ), logging.WARNING,
+                   "dropped a sample on %s from %r: seq %d not above its last, %d", stream, publisher, seq, seen)
 
     def _drop(self, stream: str, exc: wire.WireError) -> None:
         per = self._dropped.setdefault(stream, {})

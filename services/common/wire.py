@@ -880,6 +880,11 @@ def wire_markdown() -> str:
     out += [f"| `{r}` | {meanings[r]} |" for r in REASONS]
     out += [
         "",
+        "A valid sample is then held to its sequence: per publisher and stream, one whose `seq` is not",
+        "above the last one accepted (a duplicate, a replay, a reordering) is dropped as `stale_seq`;",
+        "`seq` 0 again is accepted as the publisher starting over (`bus.counters()['restarts']`); every",
+        "publisher heard on a stream is listed (`bus.counters()['publishers']`), and a second one is logged.",
+        "",
         "## Standing in for a service",
         "",
         "- Open a Zenoh session in `client` mode to the router (default `tcp/127.0.0.1:7447`), multicast",
