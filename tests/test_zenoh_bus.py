@@ -26,7 +26,7 @@ from services.common.bus import LinkConfig
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, saturated
 from services.common.zenoh_bus import Doorbell, ZenohBus, present_services, wait_for_presence
-from services.common.zenoh_config import (RUNTIME_DEFAULT, ZenohSettings, build_config, multicast_enabled,
+from services.common.zenoh_config import (MAX_MESSAGE_BYTES, RUNTIME_DEFAULT, ZenohSettings, build_config, multicast_enabled,
                                          use_runtime_default, zenoh_config)
 
 pytestmark = pytest.mark.zenoh
@@ -525,6 +525,30 @@ def test_service_process_rejects_a_bad_link_flag(procs):
 
 # ---------------------------------------------------------------------- zenoh_config (no network)
 
+def test_a_message_over_zenohs_limit_is_dropped_before_python_and_the_link_stays(router, buses, request):
+    """Every session caps a received message at MAX_MESSAGE_BYTES (64 KiB, Zenoh's default is 1 GiB):
+    a 1 MiB put never reaches the bus (not even its decoder); the valid sample after it does."""
+    session = session_name(request)
+    bus = buses(session, router)
+    got = []
+    bus.subscribe("master/command", got.append)
+    raw = zenoh.open(zenoh_config(mode="client", connect=[router]))
+    try:
+        zpub = raw.declare_publisher(wire.key(session, "master/command"))
+        time.sleep(0.3)  # let the router learn about the subscriber
+        good = wire.encode("master/command", {"publisher": "foreign", "seq": 1, "t_ns": time.time_ns()},
+                           {"position_m": [0.1, 0.2], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0})
+        zpub.put(b"\x00" * (1 << 20))
+        zpub.put(good)
+        _run_until(bus, lambda: got, 5)
+        _run_for(bus, 0.3)
+    finally:
+        raw.close()
+    assert [s.seq for s in got] == [1]
+    c = bus.counters()
+    assert c["dropped"] == {} and c["received"]["master/command"] == 1  # the 1 MiB one never came in
+
+
 def _json(conf, key):
     return json.loads(conf.get_json(key))
 
@@ -533,6 +557,7 @@ def test_config_defaults_are_loopback_and_multicast_is_off():
     c = build_config(ZenohSettings(), env={})
     assert _json(c, "mode") == "client" and _json(c, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
     assert not multicast_enabled(c)
+    assert _json(c, "transport/link/rx/max_message_size") == MAX_MESSAGE_BYTES
     r = build_config(ZenohSettings(mode="router"), env={})
     assert _json(r, "listen/endpoints") == ["tcp/127.0.0.1:7447"]
     p = build_config(ZenohSettings(mode="peer", connect=("tcp/127.0.0.1:9",)), env={})

@@ -17,6 +17,9 @@ ping-pong one-way p50 from 163 to 113 us (docs/runtime.md). ``ZENOH_RUNTIME='()'
 (``zenoh_secure``: mutual TLS, access control, size limits); the defaults are then ``tls/`` on the
 same addresses, and every endpoint must be ``tls/``.
 
+A received Zenoh message is limited to ``MAX_MESSAGE_BYTES`` (64 KiB; Zenoh's default is 1 GiB)
+unless a file sets another limit, so an oversize sample is dropped before it is reassembled.
+
 Multicast scouting is **always off**, even if the file turns it on: every process is told where
 the router is, so discovery on the LAN would only let strangers' sessions (another trial, another
 lab machine) join ours. To reach other hosts, give their endpoints with ``--connect``.
@@ -40,6 +43,10 @@ SECURE_ROUTER_ENDPOINT = "tls/127.0.0.1:7447"
 SECURE_PEER_LISTEN = "tls/127.0.0.1:0"
 ENV_VAR = "ZENOH_CONFIG"
 RUNTIME_ENV_VAR = "ZENOH_RUNTIME"
+# Zenoh's rx defragmentation limit (its default is 1 GiB): a message above it is dropped by Zenoh,
+# before any of it reaches Python; well above the wire's 32 KiB payload limit (wire.MAX_PAYLOAD_BYTES)
+MAX_MESSAGE_BYTES = 64 * 1024
+ZENOH_DEFAULT_MAX_MESSAGE_BYTES = 1 << 30
 RUNTIME_DEFAULT = "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1), tx: (worker_threads: 1))"
 
 
@@ -113,6 +120,8 @@ def build_config(settings: ZenohSettings, env=None) -> zenoh.Config:
         default = {"router": [router], "peer": [peer_listen], "client": []}[mode]
         _insert(conf, "listen/endpoints", default, "zenoh.listen")
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if json.loads(conf.get_json("transport/link/rx/max_message_size")) == ZENOH_DEFAULT_MAX_MESSAGE_BYTES:
+        conf.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))  # unless a file set one
     if settings.secure:
         from .zenoh_secure import apply_secure
 

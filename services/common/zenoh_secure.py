@@ -36,6 +36,7 @@ from pathlib import Path
 
 from . import wire
 from .config import ConfigError
+from .zenoh_config import MAX_MESSAGE_BYTES  # noqa: F401 - the same limit; re-exported for tests
 
 IDENTITIES = ("router", "master", "slave", "assist", "operator", "recorder", "conductor")
 # the services' streams each identity may publish (wire.STREAMS' <service>/ part)
@@ -44,7 +45,6 @@ PUBLISHES = {"master": "master", "slave": "slave", "assist": "assist", "operator
 # the services that declare a presence token under their own name
 PRESENCE = ("master", "slave", "assist", "operator", "recorder")
 ENV_VAR = "DDTELEOP_SECURE"
-MAX_MESSAGE_BYTES = 64 * 1024  # rx defragmentation limit: well above the wire's 32 KiB, below 64 KiB payloads
 
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
@@ -117,7 +117,7 @@ def apply_secure(conf, cert_dir, identity: str) -> None:
                 raise ConfigError("secure", f"the secure profile links over tls/ only, got {e!r} in {section}")
     for key, value in (("transport/link/tls", tls_section(cert_dir, identity)),
                        ("transport/link/protocols", ["tls"]),
-                       ("transport/link/rx/max_message_size", MAX_MESSAGE_BYTES),
+                       ("transport/link/rx/max_message_size", MAX_MESSAGE_BYTES),  # even if a file raised it
                        ("access_control", access_control()),
                        ("low_pass_filter", low_pass_filter())):
         try:
