@@ -22,6 +22,7 @@ from pathlib import Path
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
 from services.common.orphans import die_with_parent
+from services.common.process import END_ACK_MAX_S
 
 from .accounting import accounting, failure as accounting_failure
 from .ports import ChildDied, endpoint_host_port, wait_port
@@ -248,7 +249,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
         # a host that stalled a plain sleeper for long (or saturated its CPUs) excuses slower exits
         excuse_s = 0.0 if "error" in host else min(allowance_ms(host, "max") / 1e3, MAX_HOST_EXCUSE_S)
         grace_s = EXIT_GRACE_S + excuse_s
-        missing = wait_gone(others, grace_s + 3.0)
+        # a service keeps its session until the recorder acknowledged its streams (at most END_ACK_MAX_S)
+        missing = wait_gone(others, grace_s + END_ACK_MAX_S + 3.0)
         if "recorder" in services:
             missing += wait_gone(["recorder"], RECORDER_GRACE_S)
         if missing:  # a token whose loss we did not hear (a router hiccup): ask once
@@ -282,9 +284,12 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     metrics["token_gone_s"] = token_delays
     failure = conductor.failure
     metrics["exit_grace_s"] = grace_s
-    slow = [n for n in others if exit_delays.get(n, math.inf) > grace_s]
+    # the time a service held its session open for the recorder's acknowledgement comes on top
+    acked_s = {n: ((node_summaries.get(n) or {}).get("end_ack") or {}).get("waited_s", 0.0) for n in others}
+    metrics["end_ack_wait_s"] = acked_s
+    slow = [n for n in others if exit_delays.get(n, math.inf) > grace_s + acked_s[n]]
     if not failure and slow:
-        failure = f"did not exit within {grace_s:.3g} s of the end: " + ", ".join(slow)
+        failure = f"did not exit within {grace_s:.3g} s of the end (plus its wait for the recorder): " + ", ".join(slow)
     if not failure and "accounting" in metrics:
         failure = accounting_failure(metrics["accounting"])
     metrics["failure"] = failure

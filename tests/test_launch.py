@@ -24,6 +24,7 @@ import pytest
 
 from ddteleop.ports import free_port, wait_port
 from services.common import wire
+from services.common.process import END_ACK_MAX_S
 from services.common.host_noise import allowance_ms
 from services.evaluation import TRIAL_FIELDS, evaluate_trial
 
@@ -39,13 +40,19 @@ CLIENT_MODE = {"In"}
 
 
 def exit_limit_s(service: str, metrics: dict) -> float:
-    """2 s after the trial's stop; the recorder first drains what is in flight (0.3 s of quiet),
-    then flushes and closes recording.rrd, so it gets a second more (the launcher's own rule
-    leaves it out of the 2 s, see ddteleop/launch.py). A host that stalled a plain sleeper during
-    the trial excuses as much more (its max lateness, at most 20 s), and the launcher says so."""
+    """2 s after the trial's stop, plus the time a service kept its session open for the recorder's
+    acknowledgement of its streams (at most END_ACK_MAX_S); the recorder first drains what is in
+    flight until every publisher's count is in, then flushes and closes recording.rrd, so it gets
+    its drain and a second more (the launcher's own rule leaves it out, see ddteleop/launch.py). A
+    host that stalled a plain sleeper during the trial excuses as much more (its max lateness, at
+    most 20 s), and the launcher says so."""
     excuse_s = min(allowance_ms(metrics["host"], "max") / 1e3, 20.0)
     assert metrics["exit_grace_s"] == pytest.approx(2.0 + excuse_s)
-    return (3.0 if service == "recorder" else 2.0) + excuse_s
+    if service == "recorder":
+        return 3.0 + excuse_s + (metrics["services"]["recorder"]["node"]["drain_s"] or 0.0)
+    waited = metrics["end_ack_wait_s"][service]
+    assert 0.0 <= waited <= END_ACK_MAX_S + 0.5, (service, metrics["end_ack_wait_s"])
+    return 2.0 + excuse_s + waited
 
 
 def measure_keys() -> set:
@@ -332,8 +339,12 @@ def test_the_recorder_holds_every_sample_of_each_launched_trial(trials, conditio
         # the master, assist and conductor publish only once the trial runs, when the recorder is up
         assert row["before_recorder"] == 0 or stream.split("/")[0] in ("operator", "slave"), (stream, row)
         assert row["congestion_dropped"] == 0, (stream, row)
-    # every service's end marker arrived, with the count its bus reports
+    # every service's end marker arrived, with the count its bus reports, and it held its session
+    # open until the recorder said so
+    assert sorted(rec["acked"]) == sorted(["launcher"] + [n for n in SERVICES if n != "recorder"])
     for name in SERVICES:
+        if name != "recorder":
+            assert s[name]["end_ack"]["outcome"] == "acked", (name, s[name]["end_ack"])
         for stream, n in s[name]["bus"]["sent"].items():
             if stream in wire.DATA_STREAMS:
                 assert rec["ends"][f"{name} {stream}"] == n, (name, stream)

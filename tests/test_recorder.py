@@ -401,8 +401,8 @@ class LateTail:
         self.sent = n
 
     def _ends(self, n):
-        self.bus.publisher("master", "master/end").put({"of_stream": "master/state", "sent": n})
-        self.bus.publisher("launcher", "launcher/end").put({"of_stream": "launcher/trial", "sent": 2})
+        self.bus.publisher("master", "master/end").put({"of_stream": "master/state", "sent": n, "streams": 1})
+        self.bus.publisher("launcher", "launcher/end").put({"of_stream": "launcher/trial", "sent": 2, "streams": 1})
 
 
 @pytest.mark.parametrize("ends", [True, False])
@@ -415,6 +415,8 @@ def test_the_recorder_waits_for_every_publishers_end_of_stream_count(tmp_path, e
     rconf = RecorderConfig(rrd_path=str(tmp_path / "recording.rrd"), drain_quiet_s=0.3, drain_max_s=5.0)
     bus = MemoryBus(SESSION, strict=True)
     rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
+    acks = []
+    bus.subscribe("recorder/ack", acks.append)
     rec.attach(bus)
     late.attach(bus)
     bus.run(until_ns=int(10e9))
@@ -424,6 +426,10 @@ def test_the_recorder_waits_for_every_publishers_end_of_stream_count(tmp_path, e
         assert s["drain_end"] == "complete" and s["drain_waited_for"] == {}
         assert s["samples"]["master/state"] == late.sent
         assert s["ends"] == {"launcher launcher/trial": 2, "master master/state": late.sent}
+        # each publisher was told, once it held all of its samples (the launcher's at once)
+        assert s["acked"] == ["launcher", "master"]
+        assert [(a.fields["of_publisher"], a.fields["recorded"], a.recv_ns) for a in acks] == [
+            ("launcher", 2, late.duration_ns + 1), ("master", late.sent, bus.now_ns())]
         # closed (and stopped the bus) at its first check after the tail came (every flush period)
         tail_ns = late.duration_ns + late.late_ns + late.held - 1
         assert tail_ns < bus.now_ns() <= tail_ns + rconf.flush_period_s * 1e9
@@ -432,6 +438,7 @@ def test_the_recorder_waits_for_every_publishers_end_of_stream_count(tmp_path, e
         assert s["drain_end"] == "quiet"
         assert s["samples"]["master/state"] == late.sent - late.held
         assert s["drain_waited_for"] == {"master master/state": "no end marker", "launcher launcher/trial": "no end marker"}
+        assert acks == [] and s["acked"] == []
 
 
 def test_a_count_never_reached_closes_at_drain_max_and_is_unaccounted_for(tmp_path):

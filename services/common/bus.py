@@ -336,6 +336,10 @@ class Bus(ABC):
             "timers": {t.name: t.stats() for t in self._timers},
         }
 
+    def data_publishers(self) -> set[str]:
+        """The publisher names of this bus's data streams (``wire.DATA_STREAMS``)."""
+        return {p.service for p in self._publishers if p.stream in wire.DATA_STREAMS}
+
     def publish_ends(self) -> int:
         """After this bus's last sample: one end-of-stream marker (``<service>/end``, ``of_stream``,
         ``sent``) per stream each of its publishers published, so a consumer that lags knows how
@@ -345,13 +349,16 @@ class Bus(ABC):
             return 0
         self._ends_published = True
         data = [p for p in self._publishers if p.stream in wire.DATA_STREAMS]
+        per_publisher: dict[str, int] = {}
+        for pub in data:
+            per_publisher[pub.service] = per_publisher.get(pub.service, 0) + 1
         enders: dict[tuple[str, str], Publisher] = {}
         for pub in data:
             end = wire.end_stream(pub.stream)
             ender = enders.get((pub.service, end))
             if ender is None:
                 ender = enders[(pub.service, end)] = self.publisher(pub.service, end, express=False)
-            ender.put({"of_stream": pub.stream, "sent": pub.seq})
+            ender.put({"of_stream": pub.stream, "sent": pub.seq, "streams": per_publisher[pub.service]})
         return len(data)
 
     def stop(self, cause: str = "stop") -> None:

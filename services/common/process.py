@@ -12,15 +12,16 @@ composes with the trial configuration flags of ``ddteleop.cli``):
                               service's name (default: env DDTELEOP_SECURE; docs/security.md)
     --delay-ms --jitter-ms --loss --link-seed            every link (command, feedback, video)
     --LINK-delay-ms --LINK-jitter-ms --LINK-loss --LINK-seed   one link, e.g. --feedback-delay-ms 20
-    --summary-out FILE        write {"service", "session", "stop_cause", "realtime", "node": node.summary(), "bus": bus.counters()}
+    --summary-out FILE        write {"service", "session", "stop_cause", "realtime", "end_ack", "node": node.summary(), "bus": bus.counters()}
     --realtime-priority N     SCHED_FIFO priority for the loop process, if the OS allows it
     --spin-us US              spin the last US microseconds before each deadline (default 0: wait)
     --log-level LEVEL
 
 ``run_node_process(node, args)`` builds the bus, attaches the node, declares its presence (after
 ``attach``, so a launcher that sees the token knows the subscriptions exist), runs until the trial's
-stop or SIGINT/SIGTERM, publishes the end-of-stream markers (``Bus.publish_ends``), writes the
-summary, closes the session and returns 0.
+stop or SIGINT/SIGTERM, publishes the end-of-stream markers (``Bus.publish_ends``), keeps the
+session open until the recorder acknowledges them (``ZenohBus.wait_end_acks``, at most
+``END_ACK_MAX_S``), writes the summary (with ``end_ack``), closes the session and returns 0.
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ log = logging.getLogger("ddteleop.process")
 
 
 LINKS = ("command", "feedback", "video")
+# how long a service keeps its session open after its end markers for the recorder's acknowledgement
+# (the recorder's own drain_max_s): a recorder further behind loses the rest, and the accounting says so
+END_ACK_MAX_S = 5.0
 _LINK_FIELDS = (("delay_ms", float, "one-way delay, ms"), ("jitter_ms", float, "jitter (uniform +-), ms"),
                 ("loss", float, "loss probability in [0, 1)"))
 
@@ -133,8 +137,11 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
         holder.append(bus)
         if early:
             bus.stop(early[0])
+        end_ack = None
         try:
             node.attach(bus)
+            if bus.data_publishers():
+                bus.watch_end_acks()  # from the start: the recorder's presence and its acks
             bus.declare_presence(node.name)  # after attach: whoever sees us finds our subscriptions
             log.info("%s up in session %s", node.name, session)
             bus.run()
@@ -147,9 +154,11 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
             finally:
                 try:
                     bus.publish_ends()  # after the last sample: what a lagging recorder still has to wait for
+                    # closing the session would discard what the recorder has not taken in yet
+                    end_ack = bus.wait_end_acks(END_ACK_MAX_S)
                 except Exception:  # noqa: BLE001 - a session already gone: the summary is still written
                     log.exception("%s: publishing the end-of-stream markers failed", node.name)
-                _write_summary(getattr(args, "summary_out", None), node, bus, session)
+                _write_summary(getattr(args, "summary_out", None), node, bus, session, end_ack)
                 bus.close()  # must happen before the interpreter exits: an open session hangs the exit
     finally:
         restore()
@@ -167,7 +176,7 @@ def _install(handler):
     return restore
 
 
-def _write_summary(path, node, bus, session) -> None:
+def _write_summary(path, node, bus, session, end_ack=None) -> None:
     if not path:
         return
     try:
@@ -178,7 +187,7 @@ def _write_summary(path, node, bus, session) -> None:
     doc = {"service": node.name, "session": session, "stop_cause": bus.stop_cause, "realtime": bus.realtime,
            "zenoh_threads": {"priority": getattr(bus, "zenoh_priority", None),
                              "raised": getattr(bus, "zenoh_threads_raised", 0)},
-           "node": summary, "bus": bus.counters()}
+           "end_ack": end_ack, "node": summary, "bus": bus.counters()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")

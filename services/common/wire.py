@@ -611,8 +611,20 @@ for _name in END_STREAMS:
             "of_stream": Text("the stream that ended",
                               choices=tuple(s for s in DATA_STREAMS if STREAMS[s].publisher == _name.split("/")[0])),
             "sent": Int(0, _INT_MAX, "-", "samples the publisher sent on it (its last seq + 1)"),
+            "streams": Int(1, 64, "-", "how many end markers this publisher sends (one per stream it published)"),
         })
 del _name
+
+# The recorder's answer to a publisher's end markers: it holds every sample they counted. A
+# publisher keeps its session open until then, because closing a Zenoh session discards what is
+# still queued for a subscriber that is behind (a CPU-starved recorder lost the tail of streams so).
+STREAMS["recorder/ack"] = StreamSpec(
+    "recorder/ack", "recorder", "once per publisher, after its end markers", priority="interactive",
+    doc="The recorder holds every sample a publisher's end markers counted: the publisher may close its session.",
+    fields={
+        "of_publisher": Text("the publisher whose streams are complete", max_len=MAX_NAME_LEN),
+        "recorded": Int(0, _INT_MAX, "-", "samples of that publisher recorded, all its streams"),
+    })
 
 
 # --------------------------------------------------------------------------- keys
@@ -833,9 +845,12 @@ def wire_markdown() -> str:
         "- `<session>` and `<service>` are non-empty, at most "
         f"{MAX_NAME_LEN} characters, without `/ * $ # ?` or spaces.",
         "- End of stream: when a publisher stops, after its last sample it sends one `<service>/end`",
-        "  sample per stream it published (`of_stream`, `sent` = its last seq + 1). A consumer that falls",
-        "  behind (the recorder) waits for exactly that many; a stand-in that sends none is waited for",
-        "  until its presence token goes, or at most the recorder's `drain_max_s`.",
+        "  sample per stream it published (`of_stream`, `sent` = its last seq + 1, `streams` = how many",
+        "  such markers it sends). A consumer that falls behind (the recorder) waits for exactly that many;",
+        "  a stand-in that sends none is waited for until its presence token goes, or at most the",
+        "  recorder's `drain_max_s`. Once the recorder holds them all it answers `recorder/ack`",
+        "  (`of_publisher`), and only then does the publisher close its session (closing a Zenoh session",
+        "  discards what is still queued for a subscriber that is behind); it waits at most 5 s.",
         "",
         "## Encoding",
         "",

@@ -260,6 +260,65 @@ class ZenohBus(Bus):
         except Exception as exc:  # noqa: BLE001
             self._callback_failed("presence", exc)
 
+    # ------------------------------------------------------------------ end of streams
+    def watch_end_acks(self, recorder: str = "recorder") -> None:
+        """Listen, from now on, for ``recorder/ack`` and for the recorder's presence, so that
+        ``wait_end_acks`` can keep this session open until the recorder holds every sample this
+        bus sent: closing a Zenoh session discards what is still queued for a subscriber that is
+        behind. On Zenoh threads, outside the loop: the wait comes after ``run()`` has returned."""
+        cond = self._ack_cond = threading.Condition()
+        acked = self._acked = set()
+        self._recorder_present = False
+
+        def on_ack(sample):
+            try:
+                _, _, _, _, fields = wire.decode_sample("recorder/ack", sample.payload.to_bytes())
+            except wire.WireError as exc:
+                log.warning("ignored a bad recorder/ack: %s", exc)
+                return
+            with cond:
+                acked.add(fields["of_publisher"])
+                cond.notify_all()
+
+        def on_token(sample):
+            with cond:
+                self._recorder_present = sample.kind == zenoh.SampleKind.PUT
+                cond.notify_all()
+
+        self._ack_subs = [
+            self.zenoh.declare_subscriber(wire.key(self.session, "recorder/ack"), on_ack),
+            self.zenoh.liveliness().declare_subscriber(wire.presence_key(self.session, recorder), on_token, history=True)]
+
+    def wait_end_acks(self, timeout_s: float) -> dict:
+        """After ``publish_ends``: wait until the recorder acknowledged each of this bus's data
+        publishers, it is not (or no longer) present, or ``timeout_s``. Returns ``{"outcome":
+        "acked"|"no recorder"|"timeout"|"not watched", "waited_s"}``."""
+        cond = getattr(self, "_ack_cond", None)
+        if cond is None:
+            return {"outcome": "not watched", "waited_s": 0.0}
+        names = self.data_publishers()
+        t0 = time.monotonic()
+        deadline = t0 + timeout_s
+        with cond:
+            while True:
+                if names <= self._acked:
+                    outcome = "acked"
+                    break
+                if not self._recorder_present:
+                    outcome = "no recorder"
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    outcome = "timeout"
+                    break
+                cond.wait(left)
+        waited = time.monotonic() - t0
+        if outcome == "timeout":
+            log.warning("the recorder did not acknowledge %s within %.1f s: closing anyway (what it has not "
+                        "received is lost, and the trial's accounting will say so)", ", ".join(sorted(names - self._acked)),
+                        timeout_s)
+        return {"outcome": outcome, "waited_s": round(waited, 3)}
+
     # ------------------------------------------------------------------ loop
     def stop(self, cause: str = "stop") -> None:
         """Thread- and signal-safe: the loop returns after the event it is running. Final: a
@@ -365,6 +424,7 @@ class ZenohBus(Bus):
             return
         self._closed = True
         handles = list(self._tokens.values()) + list(self._zsubs.values()) + self._watchers
+        handles += getattr(self, "_ack_subs", [])
         handles += [p.handle for p in self._publishers if p.handle is not None]
         for h in handles:
             try:

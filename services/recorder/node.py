@@ -68,7 +68,8 @@ class RecorderConfig:
     max_batch_age_s: float = 0.5
     display_rate_hz: float = display.DISPLAY_RATE_HZ
     trail_s: float = display.TRAIL_S
-    drain_quiet_s: float = 0.3  # after stop: close once no sample arrived for this long
+    drain_quiet_s: float = 0.3  # after stop: give up on a publisher gone without an end marker after this quiet
+    # (0: close at the stop instant, the memory bus's way: every sample has been delivered by then)
     drain_max_s: float = 5.0  # ... or after this long in any case
     scene: bool = True  # build the 3D scene from the slave's PyBullet world (else table/path/obstacles only)
 
@@ -101,7 +102,8 @@ def add_recorder_args(parser) -> None:
     g.add_argument("--max-batch-age-s", type=float, default=RecorderConfig.max_batch_age_s,
                    help="... or once its oldest sample is this old")
     g.add_argument("--display-hz", type=float, default=display.DISPLAY_RATE_HZ, help="rate of the 2D/3D display entities")
-    g.add_argument("--drain-s", type=float, default=0.3, help="after stop, close once the streams were quiet this long")
+    g.add_argument("--drain-s", type=float, default=0.3, help="after stop, give up on a publisher that left without its end-of-stream count once the "
+                        "streams were quiet this long")
     g.add_argument("--no-scene", action="store_true", help="do not load the arm's meshes from PyBullet for the 3D view")
 
 
@@ -178,6 +180,8 @@ class RecorderNode(Node):
         self._drain_count = -1
         self._drain_since_ns = 0
         self.ends: dict[tuple[str, str], int] = {}  # (publisher, stream) -> samples sent, from its end marker
+        self._end_streams: dict[str, int] = {}  # publisher -> how many end markers it sends
+        self.acked: set[str] = set()  # publishers told their streams are complete (recorder/ack)
         self._presence_known = False
         self._gone: set[str] = set()  # services whose presence token vanished
         self.drain_end: str | None = None  # how the drain after the stop ended
@@ -241,6 +245,7 @@ class RecorderNode(Node):
             bus.subscribe(stream, callback)
         for stream in wire.END_STREAMS:
             bus.subscribe(stream, self._on_end)
+        self.ack_pub = bus.publisher(self.name, "recorder/ack")
         watch = getattr(bus, "watch_presence", None)
         if watch is not None:  # who left: a publisher that died sends no end marker
             self._presence_known = True
@@ -391,6 +396,8 @@ class RecorderNode(Node):
             self._state_ns = now_ns
         self.work_s += time.perf_counter() - t0
         if self._stop_ns is not None:
+            if len(self.acked) < len(self._end_streams):
+                self._ack_complete()
             self._check_drain(now_ns)
 
     def _flush_stream(self, stream: str) -> None:
@@ -493,8 +500,24 @@ class RecorderNode(Node):
 
     def _on_end(self, sample) -> None:
         self.ends[(sample.publisher, sample.fields["of_stream"])] = sample.fields["sent"]
+        self._end_streams[sample.publisher] = sample.fields["streams"]
+        self._ack_complete()
         if self._stop_ns is not None:
             self._check_drain(self.bus.now_ns())
+
+    def _ack_complete(self) -> None:
+        """``recorder/ack`` each publisher all of whose end markers are in and whose counts are all
+        received: it may close its session now without losing anything (once per publisher)."""
+        for publisher, streams in self._end_streams.items():
+            if publisher in self.acked:
+                continue
+            mine = [(s, n) for (p, s), n in self.ends.items() if p == publisher]
+            if len(mine) < streams:
+                continue
+            if all(self.gaps.last.get(s, {}).get(publisher, -1) + 1 >= n for s, n in mine):
+                recorded = sum(self.received.get(s, {}).get(publisher, 0) for s, _ in mine)
+                self.ack_pub.put({"of_publisher": publisher, "recorded": recorded})
+                self.acked.add(publisher)
 
     def _on_presence(self, service: str, alive: bool) -> None:
         (self._gone.discard if alive else self._gone.add)(service)
@@ -626,6 +649,7 @@ class RecorderNode(Node):
             "drain_end": self.drain_end,
             "drain_waited_for": dict(self.drain_waited_for),
             "ends": {f"{p} {s}": n for (p, s), n in sorted(self.ends.items())},
+            "acked": sorted(self.acked),
             # per stream and publisher, what the accounting needs (ddteleop/accounting.py)
             "streams": self.stream_stats(),
             "drain_s": (time.perf_counter() - self._stop_started - (self.close_s or 0.0))
