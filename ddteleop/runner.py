@@ -17,7 +17,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import sys
+import threading
 import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -130,13 +132,49 @@ WORKER_CONFIG = {
 }
 
 
+# How long closing the client may take before the command goes on without it: the journal holds
+# every finished trial by then, and Dask's own bound (twice the connect timeout, 60 s) would raise
+# in place of the KeyboardInterrupt being handled.
+CLOSE_TIMEOUT_S = 10
+
+
+@contextmanager
+def sigint_interrupts() -> Iterator[None]:
+    """SIGINT raises ``KeyboardInterrupt`` inside, however the process was started.
+
+    Python installs that handler only if SIGINT was not ignored when it started, and a shell without
+    job control starts every background command (``cmd &`` in a script, or in any subshell) with
+    SIGINT ignored, as are all their children: there, a runner's client would wait for its trials
+    whatever SIGINT it was sent. Only the main thread can set a handler; elsewhere nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def close_client(client, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
+    """``client.close`` within ``timeout_s``; past it, a warning and the client is left to the
+    process's exit (Dask's own exit hook gives it 3 s more)."""
+    try:
+        client.close(timeout=timeout_s)
+    except TimeoutError:
+        print(f"runner: the Dask client did not close within {timeout_s:g} s; leaving it", file=sys.stderr)
+
+
 @contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None, dashboard: bool = False):
     """A ``distributed.Client`` on the cluster at ``scheduler``, or on a new loopback LocalCluster.
 
     The LocalCluster has ``workers`` (default: ``local_cores()``) single-threaded worker processes;
     its scheduler, workers and nannies listen on 127.0.0.1 only, on free ports, and so does the
-    dashboard when ``dashboard`` is asked for (and bokeh is installed).
+    dashboard when ``dashboard`` is asked for (and bokeh is installed). Inside, SIGINT raises
+    ``KeyboardInterrupt`` (``sigint_interrupts``), and the client's close is bounded
+    (``close_client``), so an interrupted command exits whatever its workers are doing.
     """
     import logging
 
@@ -144,28 +182,32 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, dashbo
     from distributed import Client, LocalCluster
 
     logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO lines would drown the bar
-    if scheduler:
-        client = Client(scheduler, timeout="30s")
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    # set while the cluster runs: the scheduler and nannies live in this process, and the nannies
-    # hand the config on to the worker processes they start
-    with dask.config.set(WORKER_CONFIG):
-        cluster = LocalCluster(n_workers=workers or local_cores(), threads_per_worker=1, processes=True,
-                               host=LOOPBACK, scheduler_port=0, dashboard_address=None,
-                               worker_dashboard_address=None,
-                               # the scheduler's HTTP server (health, metrics; the dashboard if on)
-                               # would take the fixed port 8787 otherwise
-                               scheduler_kwargs={"dashboard": dashboard and _has_bokeh(),
-                                                 "dashboard_address": f"{LOOPBACK}:0"})
-        try:
-            with Client(cluster) as client:
+    with sigint_interrupts():
+        if scheduler:
+            client = Client(scheduler, timeout="30s")
+            try:
                 yield client
-        finally:
-            cluster.close()
+            finally:
+                close_client(client)
+            return
+        # set while the cluster runs: the scheduler and nannies live in this process, and the nannies
+        # hand the config on to the worker processes they start
+        with dask.config.set(WORKER_CONFIG):
+            cluster = LocalCluster(n_workers=workers or local_cores(), threads_per_worker=1, processes=True,
+                                   host=LOOPBACK, scheduler_port=0, dashboard_address=None,
+                                   worker_dashboard_address=None,
+                                   # the scheduler's HTTP server (health, metrics; the dashboard if on)
+                                   # would take the fixed port 8787 otherwise
+                                   scheduler_kwargs={"dashboard": dashboard and _has_bokeh(),
+                                                     "dashboard_address": f"{LOOPBACK}:0"})
+            try:
+                client = Client(cluster)
+                try:
+                    yield client
+                finally:
+                    close_client(client)
+            finally:
+                cluster.close()
 
 
 def _has_bokeh() -> bool:

@@ -55,6 +55,12 @@ def _start(argv, log: Path, env=None):
                                 start_new_session=True)
 
 
+def _sigint_ignored(argv) -> list[str]:
+    """``argv`` started with SIGINT ignored, as a shell without job control starts ``cmd &``
+    (``exec`` keeps an ignored signal ignored; the pid is ``argv``'s own)."""
+    return ["/bin/sh", "-c", 'trap "" INT && exec "$@"', "sh", *argv]
+
+
 def _stop(proc):
     if proc.poll() is None:
         os.kill(proc.pid, signal.SIGKILL)
@@ -187,18 +193,17 @@ def test_same_table_on_one_worker_on_a_dask_cluster_and_from_the_study_runner(re
                 assert a == b or (math.isnan(a) and math.isnan(b)), (mu, delay, col, a, b)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 15: on a noisy host the interrupted client did not exit within "
-                   "120-240 s while a worker was frozen (2 of the session's last fresh-clone runs); passes on a quiet one")
 def test_resume_after_a_killed_worker_and_an_interrupted_client(reference, cluster, tmp_path):
     out = tmp_path / "resume"
     extra = cluster.add_worker("w3")
     cluster.wait_for_workers(3)
     log = tmp_path / "client.log"
-    client = _start([sys.executable, "-m", "ddteleop.cli", "sweep", *GRID, *DESIGN, "--out", str(out),
-                     "--scheduler", cluster.address, "--no-report"], log)
+    # started as a script's background job would be: SIGINT must interrupt it all the same
+    client = _start(_sigint_ignored([sys.executable, "-m", "ddteleop.cli", "sweep", *GRID, *DESIGN, "--out", str(out),
+                                     "--scheduler", cluster.address, "--no-report"]), log)
     try:
         journal = out / "journal.jsonl"
-        deadline = time.monotonic() + 240
+        deadline = time.monotonic() + 120
         while not (journal.exists() and journal.read_text().count("\n") >= 1):
             assert client.poll() is None, log.read_text()
             assert time.monotonic() < deadline, "no trial finished"
@@ -207,7 +212,11 @@ def test_resume_after_a_killed_worker_and_an_interrupted_client(reference, clust
         # sweep cannot finish before the client is interrupted; then w3 is killed mid-trial
         os.kill(extra.pid, signal.SIGSTOP)
         os.kill(client.pid, signal.SIGINT)
-        assert client.wait(timeout=240) == 130, log.read_text()  # a hang guard
+        try:
+            status = client.wait(timeout=120)  # a hang guard: the client takes ~1 s
+        except subprocess.TimeoutExpired:
+            pytest.fail("the interrupted client did not exit:\n" + log.read_text())
+        assert status == 130, log.read_text()
         os.kill(extra.pid, signal.SIGKILL)
         extra.wait(timeout=30)
     finally:
