@@ -167,6 +167,10 @@ class Journal:
     def __init__(self, path: Path):
         self.path = path
         self._fh = path.open("a")
+        # a line cut short by a crash gets its newline: else the next line would be appended to it,
+        # and both lost to read_journal
+        if self._fh.tell() and not _ends_with_newline(path):
+            self._fh.write("\n")
 
     def write(self, entry: dict) -> None:
         self._fh.write(json.dumps(entry, allow_nan=True) + "\n")
@@ -175,6 +179,12 @@ class Journal:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with path.open("rb") as fh:
+        fh.seek(-1, os.SEEK_END)
+        return fh.read(1) == b"\n"
 
 
 def _entry(outcome, code: str) -> dict:

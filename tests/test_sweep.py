@@ -233,6 +233,17 @@ def test_resume_after_a_killed_worker_and_an_interrupted_client(reference, clust
     _same(read_table(out), read_table(reference))
 
 
+def test_a_line_cut_short_by_a_crash_loses_no_later_line(tmp_path):
+    from ddteleop.sweep import Journal, read_journal
+
+    path = tmp_path / "journal.jsonl"
+    path.write_text(json.dumps({"key": "a", "status": "ok"}) + "\n" + '{"key": "b", "sta')
+    journal = Journal(path)
+    journal.write({"key": "c", "status": "ok"})
+    journal.close()
+    assert sorted(read_journal(path)) == ["a", "c"]
+
+
 def failing_trial(marker: Path):
     """The study's trial, except that subject 1's Tk trials at dd.mu=20 always raise, and subject 0's
     nP trial at dd.mu=2 and no delay raises on its first attempt only (``marker`` tells them apart).
