@@ -24,6 +24,7 @@ import pytest
 
 from ddteleop.ports import free_port, wait_port
 from services.common.host_noise import allowance_ms
+from services.common.process import END_ACK_MAX_S
 
 pytestmark = pytest.mark.zenoh
 
@@ -117,9 +118,13 @@ def test_a_trial_across_two_linked_routers_has_twice_the_delay_as_round_trip(tmp
     assert services["master"]["bus"]["received"]["slave/feedback"] > 0
     # every service ended by itself on the stop sample, across both routers
     assert set(metrics["exit_delay_s"]) == set(MASTER_SIDE) | {"slave"}
-    # within 2 s, or as much more as this host's own stalls in the trial excuse (the launcher's rule)
+    # within 2 s, or as much more as this host's own stalls in the trial excuse, plus the time each
+    # kept its session open for the recorder's acknowledgement (the launcher's rule)
     assert metrics["exit_grace_s"] == pytest.approx(2.0 + min(allowance_ms(metrics["host"], "max") / 1e3, 20.0))
-    assert max(metrics["exit_delay_s"].values()) <= metrics["exit_grace_s"], metrics["exit_delay_s"]
+    waited = metrics["end_ack_wait_s"]
+    for name, delay in metrics["exit_delay_s"].items():
+        assert waited[name] <= END_ACK_MAX_S + 0.5, waited
+        assert delay <= metrics["exit_grace_s"] + waited[name], (metrics["exit_delay_s"], waited)
 
 
 def catches(pid: int, signum: int) -> bool:
