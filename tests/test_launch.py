@@ -336,8 +336,8 @@ def test_the_recorder_holds_every_sample_of_each_launched_trial(trials, conditio
         assert row["sent"] == sent[stream] > 0, stream
         assert row["recorded"] + row["before_recorder"] == sent[stream], (stream, row)
         assert rec["samples"][stream] == row["recorded"], stream
-        # the master, assist and conductor publish only once the trial runs, when the recorder is up
-        assert row["before_recorder"] == 0 or stream.split("/")[0] in ("operator", "slave"), (stream, row)
+        # (before_recorder: the operator and the slave publish before the trial runs, and any
+        # publisher's first samples may precede the recorder's subscription reaching it)
         assert row["congestion_dropped"] == 0, (stream, row)
     # every service's end marker arrived, with the count its bus reports, and it held its session
     # open until the recorder said so

@@ -62,7 +62,7 @@ def test_the_largest_valid_sample_of_every_stream_fits_the_payload_limit():
     """Why the value mode may skip the size check: no valid sample can reach it."""
     spec_values = {
         wire.Num: lambda k: -k.high if k.low < 0 else k.high, wire.Int: lambda k: k.high, wire.Bool: lambda k: True,
-        wire.Text: lambda k: max(k.choices, key=len) if k.choices else "é" * (wire.MAX_TEXT_LEN // 2),
+        wire.Text: lambda k: max(k.choices, key=len) if k.choices else "é" * min(k.max_len, wire.MAX_TEXT_LEN // 2),
         wire.Vec: lambda k: [-float(k.limit) / 3] * k.n,
         wire.VecList: lambda k: [[-float(k.limit) / 3] * k.n] * k.max_items,
         wire.TextList: lambda k: ["é" * (k.max_len)] * k.max_items,

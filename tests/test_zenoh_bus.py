@@ -345,6 +345,25 @@ def test_timers_keep_ticking_while_the_inbox_never_empties(router, buses, reques
     assert t["max_late_ns"] / MS < 30 + allowance_ms(host, "max"), host
 
 
+def test_a_stop_from_a_queued_samples_callback_ends_the_loop_after_that_sample(router, buses, request):
+    """The loop runs nothing after the event that stopped it, even with more samples queued (the
+    recorder closes its file in such a callback: a sample handled after it would be counted and
+    never logged)."""
+    bus = buses(session_name(request), router)
+    got = []
+
+    def on_sample(sample):
+        got.append(sample.seq)
+        bus.stop()
+
+    bus.subscribe("master/command", on_sample)
+    for seq in range(5):  # queued: the loop is not running yet
+        bus.inject("master/command", wire.encode("master/command", {"publisher": "q", "seq": seq, "t_ns": 1},
+                                                 {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0}))
+    bus.run(until_ns=time.time_ns() + 2_000_000_000)
+    assert got == [0] and bus.stop_cause == "stop"
+
+
 def test_doorbell_wait_ends_at_its_timeout_when_nobody_rings(procs):
     """The wait the loop sleeps in must end at its deadline with no ring to come, tiny timeouts
     included, also when the thread is descheduled inside it. ``SimpleQueue.get(timeout)``, the

@@ -372,8 +372,8 @@ class ZenohBus(Bus):
                     break
                 dispatched[1] += 1
                 fn(*args)
-                if events and events[0][0] <= clock():
-                    break
+                if self._stopped or (events and events[0][0] <= clock()):
+                    break  # stopped: nothing after the event that stopped it (the recorder has closed)
             now = clock()
             while events and events[0][0] <= now and not self._stopped:
                 _, _, fn, arg = pop(events)
