@@ -388,11 +388,18 @@ def test_every_sample_is_accounted_for_with_loss_and_jitter_on_the_links(launche
     assert acc["checked"] and acc["unexplained"] == 0, acc
     s = m["services"]
     assert s["recorder"]["node"]["drain_end"] == "complete"
-    # the slave behind the command link, the master behind feedback, the operator behind video
-    lost = acc["streams"]["master/command"]["lost_on_link"]["command"]
-    assert lost == s["slave"]["bus"]["link_dropped"]["command"] > 0
-    assert acc["streams"]["slave/feedback"]["lost_on_link"] == {
-        "feedback": s["master"]["bus"]["link_dropped"]["feedback"], "video": s["operator"]["bus"]["link_dropped"]["video"]}
+    # the slave behind the command link, the master behind feedback, the operator behind video: the
+    # recorder's view through each link lost what the service behind it lost, except among samples
+    # sent before the recorder heard the publisher (the slave publishes from its start), which it
+    # cannot see
+    behind = {"command": ("master/command", "slave"), "feedback": ("slave/feedback", "master"),
+              "video": ("slave/feedback", "operator")}
+    for link, (stream, service) in behind.items():
+        row = acc["streams"][stream]
+        lost, dropped = row["lost_on_link"][link], s[service]["bus"]["link_dropped"][link]
+        assert lost <= dropped <= lost + row["before_recorder"], (link, row, dropped)
+        assert dropped == lost or row["before_recorder"] > 0, (link, row, dropped)
+    assert s["slave"]["bus"]["link_dropped"]["command"] > 0
 
 
 def test_ctrl_c_stops_the_trial_in_order_and_leaves_no_process(launches, tmp_path):
