@@ -51,7 +51,7 @@ class Slave(Node):
     def on_command(self, s):
         self.one_way.append(s.recv_ns - s.t_ns)
         self.pub.put({"position_m": s.fields["position_m"], "velocity_m_s": ZERO, "contact_force_N": ZERO,
-                      "command_seq": s.seq, "command_t_ns": s.t_ns, "tracking_error_m": 0.0, "energy_in_J": 0.0, "energy_out_J": 0.0, "channel_observed_J": 0.0, "channel_dissipated_J": 0.0, "passivity_correction_m": [0.0, 0.0]})
+                      "command_seq": s.seq, "command_t_ns": s.t_ns, "tracking_error_m": 0.0, "energy_in_J": 0.0, "energy_out_J": 0.0, "channel_observed_J": 0.0, "channel_dissipated_J": 0.0, "passivity_correction_m": [0.0, 0.0], "holding": False})
 
 
 def ping_pong(links, until_s=2.0):

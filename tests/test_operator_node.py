@@ -45,7 +45,7 @@ class SlaveStandIn(Node):
             return
         pos, seq, t_ns = self.command if self.command else (list(TASK.start_m), -1, 0)
         self.pub.put({"position_m": pos, "velocity_m_s": [0.0, 0.0], "contact_force_N": [0.0, 0.0],
-                      "command_seq": seq, "command_t_ns": t_ns, "tracking_error_m": 0.0, "energy_in_J": 0.0, "energy_out_J": 0.0, "channel_observed_J": 0.0, "channel_dissipated_J": 0.0, "passivity_correction_m": [0.0, 0.0]})
+                      "command_seq": seq, "command_t_ns": t_ns, "tracking_error_m": 0.0, "energy_in_J": 0.0, "energy_out_J": 0.0, "channel_observed_J": 0.0, "channel_dissipated_J": 0.0, "passivity_correction_m": [0.0, 0.0], "holding": False})
 
 
 def run_trial(condition="Na", until_s=6.0, seed=3, silence_master_at_s=None, index=2, video_before_run=True):

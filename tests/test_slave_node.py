@@ -26,9 +26,11 @@ class Rig:
     ``start_s`` and ``stop_s``, the launcher's run sample at ``run_s``, and a feedback recorder."""
 
     def __init__(self, task, config=SlaveConfig(), *, run_s=0.1, start_s=0.0, stop_s=10.0, delay_ms=DELAY_MS,
-                 passivity=None):
+                 passivity=None, jitter_ms=0.0, pause_s=None):
         self.task = task
-        self.bus = MemoryBus("slavetest", links={"command": LinkConfig(delay_ms=delay_ms)}, strict=True)
+        self.pause_ns = tuple(int(t * 1e9) for t in pause_s) if pause_s else None  # the master falls silent
+        self.bus = MemoryBus("slavetest", links={"command": LinkConfig(delay_ms=delay_ms, jitter_ms=jitter_ms)},
+                             strict=True)
         self.node = SlaveNode(config, task, passivity=passivity)
         self.node.attach(self.bus)
         self.command_pub = self.bus.publisher("master", "master/command")
@@ -47,6 +49,8 @@ class Rig:
         return self.task.point_at(s)[0]
 
     def _tick(self, now_ns):
+        if self.pause_ns and self.pause_ns[0] <= now_ns < self.pause_ns[1]:
+            return
         if self.start_ns <= now_ns < self.stop_ns:
             pos = self.position_at(now_ns)
             self.sent[self.command_pub.seq] = (now_ns, pos)
@@ -174,3 +178,34 @@ def test_links_for_the_3d_view(rig_factory):
 def test_links_can_be_switched_off(rig_factory):
     rig = rig_factory(config=SlaveConfig(links_rate_hz=0.0)).run(0.5)
     assert rig.links == [] and abs(len(rig.feedback) - 120) <= 1
+
+
+@pytest.mark.parametrize("jitter_ms", [0.0, 5.0])
+def test_a_silent_master_is_held_within_20_ms_beyond_the_jitter_then_resumed(rig_factory, jitter_ms):
+    """The master falls silent for 0.5 s: the slave holds at its first step more than
+    command_timeout_s (20 ms) plus the link's jitter after the last command's arrival, its tip
+    moves less than 1 mm while held, feedback says ``holding``; when commands come back it resumes.
+    With jitter and no silence it never holds (a command the jitter holds back is not missing)."""
+    timeout_s = SlaveConfig().command_timeout_s
+    assert timeout_s == 0.02
+    rig = rig_factory(pause_s=(1.0, 1.5), jitter_ms=jitter_ms).run(2.5)
+    summary = rig.node.summary()
+    assert summary["hold_after_s"] == pytest.approx(timeout_s + jitter_ms / 1e3)
+    assert summary["stale_events"] == 1 and summary["resume_events"] == 1
+    last_ns = max(t for t, _ in rig.sent.values() if t < 1e9)
+    held = [s for s in rig.feedback if s.fields["holding"]]
+    step_ns = 1e9 / rig.node.config.physics_rate_hz
+    jitter_ns, delay_ns = jitter_ms * MS, DELAY_MS * MS
+    first = held[0].t_ns
+    assert last_ns + delay_ns - jitter_ns + timeout_s * 1e9 + jitter_ns < first
+    assert first <= last_ns + delay_ns + jitter_ns + timeout_s * 1e9 + jitter_ns + step_ns
+    assert first - (last_ns + delay_ns) <= 50 * MS  # the issue's bound: a hold within 50 ms of the silence
+    pos = np.array([s.fields["position_m"] for s in held])
+    assert np.linalg.norm(pos - pos[0], axis=1).max() < 1e-3  # drift while held
+    # held until the commands are back (first one at 1.5 s + the delay), then following again
+    assert held[-1].t_ns < 1.5e9 + delay_ns + jitter_ns + step_ns
+    after = [s for s in rig.feedback if s.t_ns > 1.6e9]
+    assert after and not any(s.fields["holding"] for s in after)
+
+    steady = rig_factory(jitter_ms=jitter_ms).run(1.5).node.summary()
+    assert steady["stale_events"] == 0 and steady["stale_steps"] == 0

@@ -91,7 +91,7 @@ INPUTS = {
                      "p_interaction": 0.5, "decision": "T", "alpha": 0.5, "stiffness_N_m": 1e9,
                      "window_samples": 100},
     "slave/feedback": {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0], "contact_force_N": [0.0, 0.0],
-                       "command_seq": 0, "command_t_ns": 0, "tracking_error_m": 0.0, "energy_in_J": 0.0, "energy_out_J": 0.0, "channel_observed_J": 0.0, "channel_dissipated_J": 0.0, "passivity_correction_m": [0.0, 0.0]},
+                       "command_seq": 0, "command_t_ns": 0, "tracking_error_m": 0.0, "energy_in_J": 0.0, "energy_out_J": 0.0, "channel_observed_J": 0.0, "channel_dissipated_J": 0.0, "passivity_correction_m": [0.0, 0.0], "holding": False},
     "master/command": {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0},
     "master/state": None,
     "launcher/trial": {"state": "pause", "condition": "nP", "reason": "x"},

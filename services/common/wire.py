@@ -551,6 +551,7 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
             "channel_observed_J": Num(-ENERGY, ENERGY, "J", "slave port observer W_s = E_in,m (received) - E_out,s (eq. P2)"),
             "channel_dissipated_J": Num(-ENERGY, ENERGY, "J", "energy withheld by the slave port's controller"),
             "passivity_correction_m": _vec2(POS, "m", "the slave port's controller: displacement withheld from the command this step (eq. P5)"),
+            "holding": Bool("no fresh command for command_timeout_s beyond the link's jitter: the tip is held where it was"),
         }),
     StreamSpec(
         "slave/links", "slave", "30 Hz", priority="display",

@@ -51,7 +51,10 @@ class SlaveConfig:
     workspace_x_m: tuple[float, float] = (-0.18, 0.18)  # commands are clamped to this box (task frame)
     workspace_y_m: tuple[float, float] = (-0.14, 0.14)
     max_command_speed_m_s: float = 0.5  # the applied target never moves faster: no jumps on resume
-    command_timeout_s: float = 0.25  # node: hold when no fresh command arrived for this long
+    # node: hold when no fresh command arrived for this long beyond what the command link's jitter
+    # can hold back: 20 master periods (Franka's interface stops after ~20 lost 1 ms packets, UR's
+    # external control after a 20 ms receive timeout, dVRK's watchdog is 30 ms)
+    command_timeout_s: float = 0.02
     links_rate_hz: float = 30.0  # node: slave/links rate (display only); 0 -> not published
     solver_iterations: int = 50  # PyBullet's default
 

@@ -6,8 +6,10 @@ applies the newest command that has arrived and publishes ``slave/feedback``; ``
 
 * before the trial runs (and after it stopped) the arm holds where it is; commands are ignored;
   running but no command arrived yet (it is still on the delayed link): hold;
-* no fresh command for ``command_timeout_s`` (a dead master, a cut link): the measured tip is
-  latched as the target and held, so the arm neither jumps nor keeps pushing into a contact;
+* no fresh command for ``command_timeout_s`` (20 ms) beyond the command link's jitter, by arrival
+  time (a dead or hung master, a cut link): the measured tip is latched as the target and held, so
+  the arm neither jumps nor keeps pushing into a contact; ``slave/feedback`` says ``holding`` and
+  each hold and resume is counted;
 * when commands resume, or the first command is far away, the target moves there at no more than
   ``max_command_speed_m_s`` (the sim's rate limit); NaN or malformed positions are never applied
   (the sim holds the last good one), positions outside the workspace are clamped.
@@ -51,10 +53,15 @@ class SlaveNode(Node):
         self._stale = False
         self._timeout_ns = int(round(config.command_timeout_s * 1e9))
         self.counts = {"steps": 0, "commands_received": 0, "commands_applied": 0, "idle_steps": 0,
-                       "waiting_steps": 0, "stale_steps": 0, "stale_events": 0, "force_clipped": 0, "links_published": 0}
+                       "waiting_steps": 0, "stale_steps": 0, "stale_events": 0, "resume_events": 0,
+                       "force_clipped": 0, "links_published": 0}
 
     def attach(self, bus) -> None:
         super().attach(bus)
+        link = bus.links.get("command")
+        # a command the link's jitter holds back is late by design, not missing
+        jitter_ms = link.jitter_ms if link is not None else 0.0
+        self._timeout_ns = int(round((self.config.command_timeout_s + jitter_ms / 1e3) * 1e9))
         self.feedback_pub = bus.publisher(self.name, "slave/feedback", express=True)
         self.links_pub = bus.publisher(self.name, "slave/links")
         bus.subscribe("master/command", self._on_command, link="command")
@@ -93,7 +100,9 @@ class SlaveNode(Node):
             else:
                 fb = self.sim.hold()
         else:
-            self._stale = False
+            if self._stale:
+                counts["resume_events"] += 1
+                self._stale = False
             position, seq, t_ns, _, velocity = cmd
             if seq != self._applied_seq or t_ns != self._applied_t_ns:
                 counts["commands_applied"] += 1
@@ -135,6 +144,7 @@ class SlaveNode(Node):
             "channel_observed_J": channel.observed_J,
             "channel_dissipated_J": channel.dissipated_J,
             "passivity_correction_m": [cx, cy],
+            "holding": self._stale,
         })
 
     def _publish_links(self, now_ns: int) -> None:
@@ -153,6 +163,7 @@ class SlaveNode(Node):
                 "clamped": k.clamped, "non_finite": k.non_finite, "rate_limited": k.rate_limited,
                 "max_contact_force_N": k.max_contact_force_N, "max_tracking_error_m": k.max_tracking_error_m,
                 "physics_rate_hz": self.config.physics_rate_hz, "robot": self.config.robot,
+                "hold_after_s": self._timeout_ns / 1e9,  # command_timeout_s plus the command link's jitter
                 "passivity_method": self.passivity.method}
 
     def close(self) -> None:
