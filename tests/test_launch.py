@@ -389,16 +389,18 @@ def test_every_sample_is_accounted_for_with_loss_and_jitter_on_the_links(launche
     s = m["services"]
     assert s["recorder"]["node"]["drain_end"] == "complete"
     # the slave behind the command link, the master behind feedback, the operator behind video: the
-    # recorder's view through each link lost what the service behind it lost, except among samples
-    # sent before the recorder heard the publisher (the slave publishes from its start), which it
-    # cannot see
+    # recorder's view through each link loses the same samples as the service behind it (the loss
+    # is keyed on the sample; exact on the memory bus, tests/test_recorder.py), but over its own
+    # stretch of the stream: it cannot see samples sent before it heard the publisher (the slave
+    # publishes from its start), and it sees the ones that arrive after the service stopped (a link
+    # delay's worth: ~55 commands, ~13 feedback samples, of which 1 % are lost: 4 at most, but for
+    # 0.02 % of trials, scipy.stats.binom.sf(4, 55, 0.01))
     behind = {"command": ("master/command", "slave"), "feedback": ("slave/feedback", "master"),
               "video": ("slave/feedback", "operator")}
     for link, (stream, service) in behind.items():
         row = acc["streams"][stream]
         lost, dropped = row["lost_on_link"][link], s[service]["bus"]["link_dropped"][link]
-        assert lost <= dropped <= lost + row["before_recorder"], (link, row, dropped)
-        assert dropped == lost or row["before_recorder"] > 0, (link, row, dropped)
+        assert dropped - row["before_recorder"] - 4 <= lost <= dropped + 4, (link, row, dropped)
     assert s["slave"]["bus"]["link_dropped"]["command"] > 0
 
 
