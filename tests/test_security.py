@@ -230,10 +230,10 @@ def test_only_each_identity_may_put_its_own_keys(sessions, mode):
     assert heard.keys() == {"operator/probe", "operator/last"}
     # each service's own keys pass from its own certificate (the same sessions, the same route)
     for identity, stream in (("master", "master/command"), ("slave", "slave/feedback"),
-                             ("assist", "assist/state"), ("conductor", "launcher/trial")):
+                             ("assist", "assist/state"), ("conductor", "launcher/trial"), ("recorder", "recorder/ack")):
         zs = sessions.join(identity, mode)
         wait_route(zs, heard, stream)
-    # the recorder may put nothing (another recorder session: a session hears its own puts locally)
+    # the recorder may put nothing else (another recorder session: a session hears its own puts locally)
     sessions.join("recorder", mode).put(key("master/command"), b"evil")
     intruder.put(key("operator/after-recorder"), b"ok")
     heard.wait_for("operator/after-recorder")

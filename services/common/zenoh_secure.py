@@ -17,8 +17,8 @@ matching no subject gets the default. Rules are per message type (``put``, ``del
 The policy, identical in every process, default deny:
 
 - ingress ``put``/``delete``: ``master`` on ``ddteleop/*/master/**``, ``slave`` on ``slave/**``,
-  ``assist`` on ``assist/**``, ``operator`` on ``operator/**``, ``conductor`` on ``launcher/**``;
-  nobody else, nothing else.
+  ``assist`` on ``assist/**``, ``operator`` on ``operator/**``, ``conductor`` on ``launcher/**``,
+  ``recorder`` on ``recorder/**`` (its end-of-stream acknowledgements); nobody else, nothing else.
 - ingress liveliness tokens: each identity only at ``ddteleop/*/presence/<identity>``.
 - ingress subscriber, liveliness-subscriber and liveliness-query declarations: any identity.
 - ``router``: everything on ingress (it forwards the others' samples, having checked them itself).
@@ -41,7 +41,7 @@ from .zenoh_config import MAX_MESSAGE_BYTES  # noqa: F401 - the same limit; re-e
 IDENTITIES = ("router", "master", "slave", "assist", "operator", "recorder", "conductor")
 # the services' streams each identity may publish (wire.STREAMS' <service>/ part)
 PUBLISHES = {"master": "master", "slave": "slave", "assist": "assist", "operator": "operator",
-             "conductor": "launcher"}
+             "conductor": "launcher", "recorder": "recorder"}
 # the services that declare a presence token under their own name
 PRESENCE = ("master", "slave", "assist", "operator", "recorder")
 ENV_VAR = "DDTELEOP_SECURE"
