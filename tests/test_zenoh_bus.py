@@ -4,6 +4,7 @@ payloads, link delay accuracy, 1 kHz timer lateness, the service process entry, 
 Every process and session a test starts is stopped in a fixture teardown, also when it fails.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -203,7 +204,10 @@ def test_presence_is_seen_and_lost_when_the_process_dies(router, procs, buses, r
     assert _eventually(lambda: present_services(bus) == set(), 10.0)
 
 
-def test_malformed_raw_payloads_are_dropped_counted_and_never_delivered(router, buses, request):
+@contextlib.contextmanager
+def raw_command_publisher(router, buses, request):
+    """A bus that keeps what it gets on ``master/command``, and a bare Zenoh publisher (another
+    session, no bus) on that key: ``(bus, got, zpub)``; the session is closed on exit."""
     session = session_name(request)
     bus = buses(session, router)
     got = []
@@ -212,6 +216,13 @@ def test_malformed_raw_payloads_are_dropped_counted_and_never_delivered(router, 
     try:
         zpub = raw.declare_publisher(wire.key(session, "master/command"))
         time.sleep(0.3)  # let the router learn about the subscriber
+        yield bus, got, zpub
+    finally:
+        raw.close()
+
+
+def test_malformed_raw_payloads_are_dropped_counted_and_never_delivered(router, buses, request):
+    with raw_command_publisher(router, buses, request) as (bus, got, zpub):
         good = {"schema": 1, "stream": "master/command", "publisher": "foreign", "seq": 0, "t_ns": time.time_ns(),
                 "position_m": [0.1, 0.2], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0}
         bad = {
@@ -226,10 +237,23 @@ def test_malformed_raw_payloads_are_dropped_counted_and_never_delivered(router, 
             zpub.put(payload)
         zpub.put(msgpack.packb(good))
         _run_until(bus, lambda: sum(sum(v.values()) for v in bus.counters()["dropped"].values()) >= len(bad) and got, 5)
-    finally:
-        raw.close()
     assert len(got) == 1 and got[0].publisher == "foreign" and got[0].fields["position_m"] == [0.1, 0.2]
     assert bus.counters()["dropped"] == {"master/command": {reason: 1 for reason in bad}}
+
+
+def test_a_message_over_zenohs_limit_is_dropped_before_python_and_the_link_stays(router, buses, request):
+    """Every session caps a received message at MAX_MESSAGE_BYTES (64 KiB, Zenoh's default is 1 GiB):
+    a 1 MiB put never reaches the bus (not even its decoder); the valid sample after it does."""
+    with raw_command_publisher(router, buses, request) as (bus, got, zpub):
+        good = wire.encode("master/command", {"publisher": "foreign", "seq": 1, "t_ns": time.time_ns()},
+                           {"position_m": [0.1, 0.2], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0})
+        zpub.put(b"\x00" * (1 << 20))
+        zpub.put(good)
+        _run_until(bus, lambda: got, 5)
+        _run_for(bus, 0.3)
+    assert [s.seq for s in got] == [1]
+    c = bus.counters()
+    assert c["dropped"] == {} and c["received"]["master/command"] == 1  # the 1 MiB one never came in
 
 
 @pytest.fixture(scope="module")
@@ -543,30 +567,6 @@ def test_service_process_rejects_a_bad_link_flag(procs):
 
 
 # ---------------------------------------------------------------------- zenoh_config (no network)
-
-def test_a_message_over_zenohs_limit_is_dropped_before_python_and_the_link_stays(router, buses, request):
-    """Every session caps a received message at MAX_MESSAGE_BYTES (64 KiB, Zenoh's default is 1 GiB):
-    a 1 MiB put never reaches the bus (not even its decoder); the valid sample after it does."""
-    session = session_name(request)
-    bus = buses(session, router)
-    got = []
-    bus.subscribe("master/command", got.append)
-    raw = zenoh.open(zenoh_config(mode="client", connect=[router]))
-    try:
-        zpub = raw.declare_publisher(wire.key(session, "master/command"))
-        time.sleep(0.3)  # let the router learn about the subscriber
-        good = wire.encode("master/command", {"publisher": "foreign", "seq": 1, "t_ns": time.time_ns()},
-                           {"position_m": [0.1, 0.2], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0})
-        zpub.put(b"\x00" * (1 << 20))
-        zpub.put(good)
-        _run_until(bus, lambda: got, 5)
-        _run_for(bus, 0.3)
-    finally:
-        raw.close()
-    assert [s.seq for s in got] == [1]
-    c = bus.counters()
-    assert c["dropped"] == {} and c["received"]["master/command"] == 1  # the 1 MiB one never came in
-
 
 def _json(conf, key):
     return json.loads(conf.get_json(key))
