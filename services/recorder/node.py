@@ -514,13 +514,17 @@ class RecorderNode(Node):
             mine = [(s, n) for (p, s), n in self.ends.items() if p == publisher]
             if len(mine) < streams:
                 continue
-            if all(self.gaps.last.get(s, {}).get(publisher, -1) + 1 >= n for s, n in mine):
+            if all(self._in_flight(publisher, s, n) == 0 for s, n in mine):
                 recorded = sum(self.received.get(s, {}).get(publisher, 0) for s, _ in mine)
                 self.ack_pub.put({"of_publisher": publisher, "recorded": recorded})
                 self.acked.add(publisher)
 
     def _on_presence(self, service: str, alive: bool) -> None:
         (self._gone.discard if alive else self._gone.add)(service)
+
+    def _in_flight(self, publisher: str, stream: str, sent: int) -> int:
+        """Samples of ``sent`` (an end marker's count) above the last seq received of ``publisher``."""
+        return max(0, sent - self.gaps.last.get(stream, {}).get(publisher, -1) - 1)
 
     def unfinished(self) -> dict[str, str]:
         """``{"publisher stream": why}`` for each stream whose end this recorder has not reached: a
@@ -531,9 +535,9 @@ class RecorderNode(Node):
                 if (publisher, stream) not in self.ends:
                     waiting[f"{publisher} {stream}"] = "no end marker" + (" (left)" if publisher in self._gone else "")
         for (publisher, stream), sent in self.ends.items():
-            last = self.gaps.last.get(stream, {}).get(publisher, -1)
-            if last + 1 < sent:
-                waiting[f"{publisher} {stream}"] = f"{sent - last - 1} of {sent} in flight"
+            in_flight = self._in_flight(publisher, stream, sent)
+            if in_flight:
+                waiting[f"{publisher} {stream}"] = f"{in_flight} of {sent} in flight"
         return waiting
 
     def stream_stats(self) -> dict:
