@@ -85,12 +85,12 @@ def forwarded_config_argv(args) -> list[str]:
 
 # ---------------------------------------------------------------------- services
 def build_service(name: str, config, args=None):
+    from .trial import build_node, with_liveness
+
     task = config.task()
     if name == "recorder":
         from services.recorder.node import RecorderNode
-        return RecorderNode.from_args(config, task, args)
-    from .trial import build_node
-
+        return with_liveness(RecorderNode.from_args(config, task, args), config)
     return build_node(name, config, task)
 
 

@@ -15,6 +15,7 @@ TOML layout (every key optional)::
     [slave]      services.slave.config.SlaveConfig
     [operator]   any SubjectParams field, replacing the drawn subject's value
     [passivity]  services.common.passivity.PassivityConfig: method = "tdpa" | "off", rendering, device limit
+    [liveness]   services.common.liveness.LivenessConfig: heartbeat_hz, silence_s (a service that long silent is hung), check_hz
     [links.command] / [links.feedback] / [links.video]   LinkConfig: delay_ms, jitter_ms, loss, seed
     [links]      delay_ms, jitter_ms, loss: shorthand applied to all three links
 """
@@ -89,6 +90,7 @@ class Config:
     links: dict = field(default_factory=dict)
     operator_overrides: dict = field(default_factory=dict)
     passivity: Any = None  # PassivityConfig; load_config always sets it
+    liveness: Any = None  # LivenessConfig; load_config always sets it
 
     def subject_params(self):
         """The emulated operator of this trial: subject `trial.subject`, with [operator] overrides."""
@@ -119,8 +121,9 @@ class Config:
 
     def as_dict(self) -> dict:
         out = {name: to_dict(getattr(self, name)) for name in ("trial", "master", "admittance", "measures", "dd", "slave")}
-        if self.passivity is not None:
-            out["passivity"] = to_dict(self.passivity)
+        for name in ("passivity", "liveness"):
+            if getattr(self, name) is not None:
+                out[name] = to_dict(getattr(self, name))
         out["links"] = {k: to_dict(v) for k, v in self.links.items()}
         out["operator_overrides"] = dict(self.operator_overrides)
         return out
@@ -145,13 +148,14 @@ def load_config(path=None, overrides=()) -> Config:
     from services.assist.dd import PRESETS, DDParams
     from services.assist.measures import MeasuresConfig
     from services.common.bus import LinkConfig
+    from services.common.liveness import LivenessConfig
     from services.common.passivity import PassivityConfig
     from services.master.admittance import AdmittanceConfig
     from services.master.node import MasterConfig
     from services.slave.config import SlaveConfig
 
     tree = load_tree(path, overrides)
-    known = {"trial", "master", "admittance", "measures", "dd", "slave", "links", "operator", "passivity"}
+    known = {"trial", "master", "admittance", "measures", "dd", "slave", "links", "operator", "passivity", "liveness"}
     for section in tree:
         if section not in known:
             raise ConfigError(section, f"unknown section (known: {', '.join(sorted(known))})")
@@ -186,6 +190,7 @@ def load_config(path=None, overrides=()) -> Config:
         links=links,
         operator_overrides=operator_overrides,
         passivity=build(PassivityConfig, tree.get("passivity"), "passivity"),
+        liveness=build(LivenessConfig, tree.get("liveness"), "liveness"),
     )
     if operator_overrides:
         from services.operator.subjects import SubjectParams

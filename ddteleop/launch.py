@@ -21,6 +21,7 @@ from pathlib import Path
 
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
+from services.common.liveness import RunQueueWait, failure_record
 from services.common.orphans import die_with_parent
 from services.common.process import END_ACK_MAX_S
 
@@ -44,6 +45,7 @@ class Children:
         self.log_dir = log_dir
         self._logs = []
         self.exited_at: dict[str, float] = {}  # time.monotonic() when each child was seen gone
+        self.run_queue = RunQueueWait()  # how long each child's loop waited for a CPU (starved, not hung)
         self._watch = None
         self._done = threading.Event()
 
@@ -68,10 +70,14 @@ class Children:
 
     def _watch_exits(self) -> None:
         # exit times to 10 ms, whatever the main thread is doing (how "exits within 2 s" is measured)
+        k = 0
         while not self._done.wait(0.01):
+            k += 1
             for n, p in list(self.procs.items()):
                 if n not in self.exited_at and p.poll() is not None:
                     self.exited_at[n] = time.monotonic()
+                elif k % 5 == 0:
+                    self.run_queue.sample(n, p.pid, time.monotonic())
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None and p.returncode != 0]
@@ -95,6 +101,13 @@ class Children:
                     pending.discard(n)
             time.sleep(0.01)
         return delays
+
+    def kill(self, name: str) -> None:
+        """SIGKILL ``name`` now (a hung child: SIGINT cannot reach a stopped process)."""
+        proc = self.procs.get(name)
+        if proc is not None and proc.poll() is None:
+            log.warning("killing %s (pid %d): it hung", name, proc.pid)
+            proc.kill()
 
     def stop_all(self) -> None:
         self._done.set()
@@ -130,7 +143,7 @@ def _read_summaries(summaries: Path, services, wait_s: float = 0.0) -> dict:
 
 
 def conduct(config, out: Path, router: str, services, *, presence_timeout_s: float, abort=None,
-            bus_factory=None, exited=None, realtime_priority: int | None = None,
+            bus_factory=None, exited=None, kill=None, cpu_wait_share=None, realtime_priority: int | None = None,
             zenoh_mode: str = "client", secure: str | None = None) -> tuple[int, dict]:
     """Run one trial with services that are already starting (by the launcher or by compose).
 
@@ -139,7 +152,10 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     is given (``{service: time.monotonic() of its process's exit}``, the launcher's), its process
     has exited. A token that vanishes during the trial ends it as a failure naming the service;
     ``abort()`` returning a message does the same (the launcher reports a dead child that way, with
-    its exit code). SIGINT/SIGTERM during the trial stop it in order (the ``stop`` sample goes out,
+    its exit code). A service whose heartbeat stops while its token stays is hung: the trial stops
+    for it too, and ``kill(service)`` (the launcher's) ends its process at once, unless
+    ``cpu_wait_share(service, window_s)`` (the launcher's) shows it was starved of CPU; ``failure`` in the
+    metrics is a ``liveness.failure_record``. SIGINT/SIGTERM during the trial stop it in order (the ``stop`` sample goes out,
     the services exit by themselves) and give status 130. ``secure``: the secure profile's
     certificate directory; the conductor's session holds the ``conductor`` certificate.
     Returns ``(status, metrics)`` and writes ``out/metrics.json``.
@@ -160,12 +176,14 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     bus = bus_factory() if bus_factory else ZenohBus(session=config.trial.session, zenoh_config=conf,
                                                      links=config.links, realtime_priority=realtime_priority)
     conductor = Conductor(config, task)
-    conductor.failure = None
+    conductor.expected = tuple(s for s in services if wire.heartbeat_stream(s))
+    conductor.cpu_wait_share = cpu_wait_share
     gone_at: dict[str, float] = {}  # time.monotonic() when each service's token was heard going
     gone = threading.Condition()
     token_sub = None
     interrupted = None
     others = [s for s in services if s != "recorder"]
+    killed: list[str] = []
     try:
         conductor.attach(bus)
 
@@ -194,25 +212,28 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
         def end_for(service, own_child):
             if conductor._stopping:
                 return
-            msg = abort() if abort else None
-            if msg is None and own_child and service not in (exited() or {}) and \
+            why = abort() if abort else None
+            if why is None and own_child and service not in (exited() or {}) and \
                     bus.now_ns() - conductor_token_lost.setdefault(service, bus.now_ns()) < REAP_WAIT_NS:
                 # our own child whose exit we have not seen yet: on a loaded host its reaping can
                 # come after the token's loss by more than a moment; its exit code names the cause
                 bus.call_at(bus.now_ns() + TOKEN_CHECK_NS, lambda _t: end_for(service, own_child))
                 return
-            conductor.failure = msg or f"{service} left the trial (its presence token vanished)"
-            conductor.finish(conductor.failure)
+            if why is None:
+                with gone:
+                    lost_at = gone_at.get(service, time.monotonic())
+                why = failure_record("died", f"{service} left the trial (its presence token vanished)", service,
+                                     time.monotonic() - lost_at)
+            conductor.fail(**why)
 
         conductor_token_lost: dict[str, int] = {}  # bus time a token was first found gone, while waiting to reap
         peer_links = [0]  # the most direct Zenoh links to other processes seen (peer mode: one per service)
 
         def watch(now_ns):
             peer_links[0] = max(peer_links[0], sum(1 for _ in bus.zenoh.info.peers_zid()))
-            msg = abort() if abort else None
-            if msg and not conductor._stopping:
-                conductor.failure = msg
-                conductor.finish(msg)
+            why = abort() if abort else None
+            if why and not conductor._stopping:
+                conductor.fail(**why)
 
         bus.watch_presence(on_presence)
         bus.timer(0.1, watch)
@@ -230,9 +251,14 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
         if not conductor._stopping:
             # SIGINT/SIGTERM stopped our loop (the bus's own handler): end the trial in order anyway
             interrupted = bus.stop_cause or "signal"
-            conductor.failure = f"interrupted ({interrupted})"
-            conductor.finish(conductor.failure)
+            conductor.fail("interrupted", f"interrupted ({interrupted})")
         bus.publish_ends()  # launcher/trial is done: the recorder need not wait for more of it
+        failed = conductor.failure or {}
+        if failed.get("kind") == "hung" and kill is not None:
+            # it would not act on the stop sample (or on SIGINT: a stopped process takes no signal
+            # but SIGKILL); what it sent before it hung is recorded already
+            killed.append(failed["service"])
+            kill(failed["service"])
 
         # every service ends by itself on the stop sample; the recorder after flushing its file
         def wait_gone(names, timeout_s):
@@ -282,6 +308,7 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     metrics["exit_delay_s"] = exit_delays  # process exit (launcher) or token loss (compose), after the stop
     metrics["exit_measured_by"] = "process exit" if exited else "presence token loss"
     metrics["token_gone_s"] = token_delays
+    metrics["killed"] = killed
     failure = conductor.failure
     metrics["exit_grace_s"] = grace_s
     # the time a service held its session open for the recorder's acknowledgement comes on top
@@ -289,16 +316,18 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     metrics["end_ack_wait_s"] = acked_s
     slow = [n for n in others if exit_delays.get(n, math.inf) > grace_s + acked_s[n]]
     if not failure and slow:
-        failure = f"did not exit within {grace_s:.3g} s of the end (plus its wait for the recorder): " + ", ".join(slow)
+        failure = failure_record("slow_exit", f"did not exit within {grace_s:.3g} s of the end "
+                                              "(plus its wait for the recorder): " + ", ".join(slow), slow[0])
     if not failure and "accounting" in metrics:
-        failure = accounting_failure(metrics["accounting"])
+        unaccounted = accounting_failure(metrics["accounting"])
+        failure = unaccounted and failure_record("unaccounted", unaccounted, "recorder")
     metrics["failure"] = failure
     if "recorder" in services:
         metrics["recording"] = str(out / "recording.rrd")
     write_metrics(out / "metrics.json", metrics)
     print(summary_text(metrics))
     if failure:
-        print(f"ddteleop: trial FAILED: {failure}", file=sys.stderr)
+        print(f"ddteleop: trial FAILED: {failure['message']}", file=sys.stderr)
         return (130 if interrupted else 1), metrics
     print(f"wrote {out / 'metrics.json'}" + (f" and {out / 'recording.rrd'} (open it: rerun {out / 'recording.rrd'})"
                                              if "recorder" in services else ""))
@@ -326,7 +355,7 @@ def cmd_conduct(args) -> int:
     try:
         status, _ = conduct(config, Path(args.out), router_endpoint(args), services,
                             presence_timeout_s=args.presence_timeout,
-                            abort=lambda: f"interrupted ({signalled[0]})" if signalled else None,
+                            abort=lambda: failure_record("interrupted", f"interrupted ({signalled[0]})") if signalled else None,
                             zenoh_mode=args.zenoh_mode, secure=args.secure)
     except TimeoutError:
         if not signalled:
@@ -390,11 +419,13 @@ def launch(args) -> int:
 
     def abort():
         if interrupted["flag"]:
-            return "interrupted (Ctrl-C)"
+            return failure_record("interrupted", "interrupted (Ctrl-C)")
         dead = children.dead()
         if dead:
             name, code = dead[0]
-            return f"{name} died ({_exit_text(code)})"
+            after = time.monotonic() - children.exited_at.get(name, time.monotonic())
+            return failure_record("router" if name == "router" else "died", f"{name} died ({_exit_text(code)})",
+                                  name, after)
         return None
 
     rt = getattr(args, "realtime_priority", None) or None
@@ -427,7 +458,8 @@ def launch(args) -> int:
                 _wait_recorder(args.router, config.trial.session, args.presence_timeout, abort, secure)
         children.watch()
         status, _ = conduct(config, out, args.router, services, presence_timeout_s=args.presence_timeout, abort=abort,
-                            exited=lambda: dict(children.exited_at), realtime_priority=rt,
+                            exited=lambda: dict(children.exited_at), kill=children.kill,
+                            cpu_wait_share=children.run_queue.share, realtime_priority=rt,
                             zenoh_mode=zenoh_mode, secure=secure)
     except (ChildDied, TimeoutError) as exc:
         what = "interrupted (Ctrl-C) before the trial started" if interrupted["flag"] else str(exc)

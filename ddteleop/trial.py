@@ -3,13 +3,15 @@
 The ``Conductor`` is the launcher's node on the bus. It publishes ``launcher/trial`` ``run``, keeps the
 record of ``master/state`` and ``assist/state`` that the Sec. 5.2 measures are computed from, ends the
 trial after ``trial.laps`` laps (or ``trial.duration_s``, or ``trial.max_duration_s``) with
-``launcher/trial`` ``stop``, and turns the record into ``metrics.json``. It runs unchanged on the
+``launcher/trial`` ``stop``, and turns the record into ``metrics.json``. It watches every service's
+heartbeat (``services/common/liveness.py``) and stops the trial as a failure when one falls silent. It runs unchanged on the
 memory bus (``run_memory_trial``, used by the study and the tests) and on Zenoh (``ddteleop launch``).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 from itertools import chain
 from operator import itemgetter
@@ -19,7 +21,10 @@ import numpy as np
 
 from services.common import wire
 from services.common.host_noise import describe as describe_host_noise
+from services.common.liveness import ALL, STARVED_SHARE, LivenessConfig, LivenessWatch, failure_record
 from services.common.node import Node
+
+log = logging.getLogger("ddteleop.trial")
 
 RECORDED_MASTER_FIELDS = (
     "position_m", "velocity_m_s", "perpendicular_error_m", "arc_length_m", "progress_m", "on_path",
@@ -63,6 +68,16 @@ class Conductor(Node):
         self.observed_min_J = {"master": math.inf, "slave": math.inf, "fixture": math.inf}
         self._last_master = self._last_feedback = None
         self.contact_force_N: list[float] = []  # |slave/feedback contact_force_N|, as received here
+        self.failure: dict | None = None  # liveness.failure_record of what stopped the trial, if anything did
+        live = config.liveness or LivenessConfig()
+        self.liveness_config = live
+        self.liveness = LivenessWatch(live.silence_s, live.check_period_s,
+                                      {s: live.silence_s_of(s) for s in wire.HEARTBEAT_SERVICES})
+        self.expected: tuple[str, ...] = ()  # services watched from the start even if never heard
+        # (service, window_s) -> share of the window its loop waited for a CPU, or None (the
+        # launcher's, which knows the processes; liveness.RunQueueWait)
+        self.cpu_wait_share = None
+        self.starved_s: dict[str, float] = {}  # the longest silence excused as starvation, per service
 
     def attach(self, bus):
         super().attach(bus)
@@ -70,7 +85,10 @@ class Conductor(Node):
         bus.subscribe("master/state", self._on_master)
         bus.subscribe("assist/state", self._on_assist)
         bus.subscribe("slave/feedback", self._on_feedback, link="feedback")
+        for service in wire.HEARTBEAT_SERVICES:
+            bus.subscribe(wire.heartbeat_stream(service), self._on_heartbeat)
         bus.timer(0.05, self._check_time)
+        bus.timer(self.liveness_config.check_period_s, self._check_liveness)
 
     def start(self):
         self.start_ns = self.bus.now_ns()
@@ -119,6 +137,55 @@ class Conductor(Node):
         t = sample.fields["command_t_ns"]
         if t > 0:
             self.round_trip_ms.append((sample.recv_ns - t) / 1e6)
+
+    def _on_heartbeat(self, sample):
+        # the arrival stamp, taken where the sample reached this process: a conductor whose own loop
+        # is behind must not see the others as silent
+        self.liveness.heard(sample.stream.split("/", 1)[0], sample.recv_ns)
+
+    def _check_liveness(self, now_ns):
+        if self.start_ns is None or self._stopping:
+            return
+        for service in self.expected:
+            self.liveness.watch(service, self.start_ns)
+        silent = [(s, t) for s, t in self.liveness.check(now_ns) if not self._starved(s, t)]
+        if not silent:
+            return
+        service, silent_s = silent[0]
+        if service == ALL:
+            self.fail("router", f"every service fell silent for {silent_s:.2f} s (the router or the network)",
+                      "router", silent_s)
+            return
+        # whoever else is quiet, though not yet for its own limit: a receiver that stopped can hold
+        # its publishers up (Zenoh's blocking congestion control), and the cause is then that one
+        others = {s: round(n / 1e9, 2) for s, n in self.liveness.silent_ns.items() if s != service and n >= 2e8}
+        also = "; also silent: " + ", ".join(f"{s} {t:.2f} s" for s, t in sorted(others.items())) if others else ""
+        self.fail("hung", f"{service} hung (no heartbeat for {silent_s:.2f} s; its presence token stays{also})",
+                  service, silent_s)
+        self.failure["also_silent_s"] = others
+
+    def _starved(self, service: str, silent_s: float) -> bool:
+        """Silent because the scheduler gave it no CPU (not for longer than ``starved_max_s``)."""
+        if self.cpu_wait_share is None or silent_s >= self.liveness_config.starved_max_s:
+            return False
+        share = self.cpu_wait_share("router" if service == ALL else service, silent_s)
+        if share is None or share < STARVED_SHARE:
+            return False
+        if silent_s > self.starved_s.get(service, 0.0):
+            if service not in self.starved_s:
+                log.warning("%s silent for %.2f s but waiting for a CPU %.0f%% of it: starved, not hung",
+                            service, silent_s, 100 * share)
+            self.starved_s[service] = round(silent_s, 3)
+        return True
+
+    def fail(self, kind: str, message: str, service: str | None = None, detected_after_s: float | None = None):
+        """Stop the trial as a failure (``liveness.FAILURE_KINDS``); the first one counts."""
+        if self._stopping:
+            return
+        self.failure = failure_record(kind, message, service, detected_after_s)
+        self.failure["t_ns"] = self.bus.now_ns()  # when it was found (wall clock on Zenoh)
+        log.error("trial failed: %s", message)
+        self.finish(message)
 
     def _check_time(self, now_ns):
         if self.start_ns is None or self._stopping:
@@ -192,6 +259,11 @@ class Conductor(Node):
             },
             "assist_steps": len(self.assist_t_ns),
             "passivity": self.passivity_metrics(),
+            "liveness": {"heartbeat_hz": self.liveness_config.heartbeat_hz,
+                         "silence_s": self.liveness_config.silence_s,
+                         "recorder_silence_s": self.liveness_config.recorder_silence_s,
+                         "starved_s": dict(self.starved_s), **self.liveness.stats()},
+            "failure": self.failure,
         }
 
     def passivity_metrics(self) -> dict:
@@ -253,20 +325,29 @@ def build_node(name: str, config, task):
     if name == "master":
         from services.assist.dd import DDModel
         from services.master.node import MasterNode
-        return MasterNode(config.master, config.admittance, task, trial.condition,
+        node = MasterNode(config.master, config.admittance, task, trial.condition,
                           prior_stiffness_N_m=DDModel(config.dd).state.stiffness_N_m, passivity=config.passivity)
-    if name == "slave":
+    elif name == "slave":
         from services.slave.node import SlaveNode
-        return SlaveNode(config.slave, task, passivity=config.passivity)
-    if name == "assist":
+        node = SlaveNode(config.slave, task, passivity=config.passivity)
+    elif name == "assist":
         from services.assist.node import AssistNode
-        return AssistNode(config.dd, config.measures)
-    if name == "operator":
+        node = AssistNode(config.dd, config.measures)
+    elif name == "operator":
         from services.operator.node import OperatorNode
         if trial.operator_task_file:
             task = config.operator_task()
-        return OperatorNode(config.subject_params(), task, trial.condition, trial.seed, partner=config.partner_params())
-    raise ValueError(f"unknown service {name!r}")
+        node = OperatorNode(config.subject_params(), task, trial.condition, trial.seed, partner=config.partner_params())
+    else:
+        raise ValueError(f"unknown service {name!r}")
+    return with_liveness(node, config)
+
+
+def with_liveness(node, config):
+    """``node`` beating at ``[liveness] heartbeat_hz`` (``services/common/liveness.py``)."""
+    if config.liveness is not None:
+        node.heartbeat_period_s = config.liveness.heartbeat_period_s
+    return node
 
 
 def build_nodes(config, task):
@@ -274,13 +355,14 @@ def build_nodes(config, task):
     return [build_node(name, config, task) for name in ("master", "slave", "assist", "operator")]
 
 
-def run_memory_trial(config, *, task=None, nodes=None, extra=(), wire_bytes=True):
+def run_memory_trial(config, *, task=None, nodes=None, extra=(), wire_bytes=True, conductor=None):
     """Run one trial on the in-memory bus (virtual clock, seeded, faster than real time).
 
     ``nodes`` replaces the four services (default: ``build_nodes``); ``extra`` are further objects
     with ``attach(bus)`` (a recorder, a test's intruder). ``wire_bytes=False`` hands samples on
     without the msgpack bytes (same samples, validated the same; see ``MemoryBus``): the study's
-    trials. ``task`` is the trial's ``Task`` (default: ``config.task()``, read from ``trial.task_file``).
+    trials. ``task`` is the trial's ``Task`` (default: ``config.task()``, read from ``trial.task_file``);
+    ``conductor`` a ``Conductor`` of it set up beforehand (default: a new one).
     Returns ``(conductor, nodes, bus)``; ``conductor.metrics()`` gives what ``metrics.json`` holds.
     """
     from services.common.memory_bus import MemoryBus
@@ -288,7 +370,7 @@ def run_memory_trial(config, *, task=None, nodes=None, extra=(), wire_bytes=True
     task = task if task is not None else config.task()
     bus = MemoryBus(session=config.trial.session, links=config.links, wire_bytes=wire_bytes)
     nodes = nodes if nodes is not None else build_nodes(config, task)
-    conductor = Conductor(config, task)
+    conductor = conductor if conductor is not None else Conductor(config, task)
     for node in list(nodes) + list(extra):
         node.attach(bus)
     conductor.attach(bus)

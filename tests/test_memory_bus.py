@@ -18,6 +18,7 @@ ZERO = [0.0, 0.0]
 class Master(Node):
     """Sends a command every 10 ms; records the round trip seen in the slave's feedback."""
     name = "master"
+    heartbeat_period_s = 0  # only the traffic under test
 
     def attach(self, bus):
         super().attach(bus)
@@ -41,6 +42,7 @@ class Master(Node):
 class Slave(Node):
     """Echoes every command at once as feedback."""
     name = "slave"
+    heartbeat_period_s = 0
 
     def attach(self, bus):
         super().attach(bus)

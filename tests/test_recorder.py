@@ -124,6 +124,8 @@ def test_every_sample_of_every_stream_is_a_row(trial):
     counts = rrd.stream_counts(SESSION)
     expected = dict(pubs.sent)
     expected["launcher/trial"] = 2  # run and stop
+    expected["recorder/heartbeat"] = bus.counters()["sent"]["recorder/heartbeat"]  # its own beat, recorded too
+    assert expected["recorder/heartbeat"] >= 19  # 20 Hz for 1 s
     assert counts == expected
     # every field entity of a stream has as many rows as the stream
     rows = rrd.row_counts(f"ddteleop/{SESSION}/master/state/")

@@ -4,17 +4,21 @@ A node is thin: ``attach(bus)`` declares its publishers, subscriptions and timer
 ``super().attach(bus)`` first), its callbacks move samples between the bus and a pure core, and
 ``summary()`` reports what the metrics need. The base subscribes to ``launcher/trial``: ``run``
 sets ``running`` and calls ``on_run(now_ns)``; ``stop`` clears it, calls ``on_stop(reason)`` and
-stops the bus (on Zenoh that ends the service's process).
+stops the bus (on Zenoh that ends the service's process). A node whose name has a
+``<name>/heartbeat`` stream (``wire.HEARTBEAT_SERVICES``) beats on it every ``heartbeat_period_s``
+from its own loop, so a watcher can tell a hung loop from a live one (``liveness.py``).
 """
 
 from __future__ import annotations
 
 from . import wire
 from .config import ConfigError
+from .liveness import LivenessConfig
 
 
 class Node:
     name: str = ""
+    heartbeat_period_s: float = LivenessConfig().heartbeat_period_s  # ``[liveness] heartbeat_hz``; 0: no beat
 
     def __init__(self, name: str | None = None):
         if name is not None:
@@ -31,6 +35,15 @@ class Node:
     def attach(self, bus) -> None:
         self.bus = bus
         bus.subscribe("launcher/trial", self._on_trial)
+        stream = wire.heartbeat_stream(self.name)
+        if stream is not None and self.heartbeat_period_s > 0:
+            self._beat_pub = bus.publisher(self.name, stream)
+            self._beat_timer = bus.timer(self.heartbeat_period_s, self._beat, name="heartbeat")
+
+    def _beat(self, now_ns: int) -> None:
+        timer = self._beat_timer
+        due_ns = timer.next_ns - timer.period_ns  # the bus has already moved it to the next deadline
+        self._beat_pub.put({"tick_late_ms": min(max(0, now_ns - due_ns) / 1e6, wire.TICK_LATE_MAX_MS)})
 
     def _on_trial(self, sample) -> None:
         fields = sample.fields

@@ -589,6 +589,24 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
         }),
 ]}
 
+
+TICK_LATE_MAX_MS = 1e4  # a loop's lateness beyond 10 s is out of range (it is hung, not late)
+
+
+def _heartbeat(service: str) -> StreamSpec:
+    return StreamSpec(
+        f"{service}/heartbeat", service, "20 Hz (`[liveness] heartbeat_hz`)", priority="interactive",
+        doc="The service's loop is running: a timer of its loop sends it (`services/common/liveness.py`), so "
+            "a process whose loop hangs falls silent though its presence token stays.",
+        fields={"tick_late_ms": Num(0.0, TICK_LATE_MAX_MS, "ms", "how late this beat ran after its deadline (the loop's lag)")})
+
+
+# Every service that publishes data beats; the recorder's own beat follows the end markers below.
+HEARTBEAT_SERVICES: tuple[str, ...] = ("operator", "master", "slave", "assist", "recorder")
+for _service in HEARTBEAT_SERVICES:
+    if _service != "recorder":
+        STREAMS[f"{_service}/heartbeat"] = _heartbeat(_service)
+
 # The data streams, before the end-of-stream markers are added to STREAMS below.
 DATA_STREAMS: tuple[str, ...] = tuple(STREAMS)
 
@@ -626,6 +644,16 @@ STREAMS["recorder/ack"] = StreamSpec(
         "of_publisher": Text("the publisher whose streams are complete", max_len=MAX_NAME_LEN),
         "recorded": Int(0, _INT_MAX, "-", "samples of that publisher recorded, all its streams"),
     })
+
+# Not a data stream: the recorder does not count what it records of itself (no end marker, no ack)
+STREAMS["recorder/heartbeat"] = _heartbeat("recorder")
+del _service
+
+
+def heartbeat_stream(service: str) -> str | None:
+    """``<service>/heartbeat`` if ``service`` beats, else None."""
+    name = f"{service}/heartbeat"
+    return name if name in STREAMS else None
 
 
 # --------------------------------------------------------------------------- keys

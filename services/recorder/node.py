@@ -566,7 +566,8 @@ class RecorderNode(Node):
         recorder starved of CPU sees while samples still wait in its socket."""
         if self.closed:
             return
-        total = sum(self.samples.values())
+        # what others still send (its own heartbeat goes on until it closes)
+        total = sum(n for stream, n in self.samples.items() if wire.STREAMS[stream].publisher != self.name)
         if total != self._drain_count:
             self._drain_count, self._drain_since_ns = total, now_ns
         quiet = now_ns - self._drain_since_ns >= self.config.drain_quiet_s * 1e9
