@@ -26,6 +26,7 @@ from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.process import END_ACK_MAX_S
 from services.common.host_noise import allowance_ms
+from services.common.orphans import processes_matching
 from services.evaluation import TRIAL_FIELDS, evaluate_trial
 
 pytestmark = pytest.mark.zenoh
@@ -61,21 +62,6 @@ def measure_keys() -> set:
     arrays = {k: np.zeros((n, 2)) if d == 2 else np.zeros(n) for k, d in TRIAL_FIELDS.items()}
     arrays["on_path"] = np.arange(n) % 2 == 0
     return set(evaluate_trial(arrays))
-
-
-def processes_matching(*needles: str) -> list[tuple[int, str]]:
-    """Live processes (not zombies) whose command line holds any of ``needles``."""
-    out = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit() or int(entry) == os.getpid():
-            continue
-        try:
-            cmd = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if any(n in cmd for n in needles):
-            out.append((int(entry), cmd))
-    return out
 
 
 class Launch:
@@ -417,7 +403,7 @@ def test_ctrl_c_stops_the_trial_in_order_and_leaves_no_process(launches, tmp_pat
     no_orphans(run, within_s=0.5)
     m = run.metrics()  # the trial was ended in order: stop sample, summaries, recording closed
     assert took < 5.0 + allowance_ms(m["host"], "max") / 1e3  # stopped, not hung (a busy host's stalls excused)
-    assert m["failure"] == "interrupted (SIGINT)"
+    assert m["failure"]["kind"] == "interrupted" and m["failure"]["message"] == "interrupted (SIGINT)"
     for name in SERVICES:
         assert m["services"][name].get("stop_cause") == "stop", (name, m["services"][name], m["exit_delay_s"])
         assert m["exit_delay_s"][name] <= exit_limit_s(name, m), (name, m["exit_delay_s"])
@@ -439,7 +425,9 @@ def test_a_killed_child_ends_the_trial_with_its_name_and_leaves_no_process(launc
     no_orphans(run, within_s=0.5)
     m = run.metrics()
     assert took < 5.0 + allowance_ms(m["host"], "max") / 1e3
-    assert m["failure"] == "slave died (killed by SIGKILL)"
+    assert m["failure"]["message"] == "slave died (killed by SIGKILL)"
+    assert m["failure"]["kind"] == "died" and m["failure"]["service"] == "slave"
+    assert 0.0 <= m["failure"]["detected_after_s"] < 5.0
     assert m["services"]["slave"] == {"error": "no summary written"}
     for name in ("master", "assist", "operator", "recorder"):  # the others still stopped in order
         assert m["services"][name]["stop_cause"] == "stop", name

@@ -22,3 +22,22 @@ def die_with_parent() -> None:
     The launcher calls it in each child before exec; a helper process may call it first thing."""
     if _prctl is not None:
         _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+
+
+def processes_matching(*needles: str, exclude: int | None = None) -> list[tuple[int, str]]:
+    """Live processes whose command line holds any of ``needles`` (a trial's session, its router's
+    port): what a test or a benchmark checks is gone after a trial. Zombies' command lines are empty."""
+    import os
+    from pathlib import Path
+
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) in (os.getpid(), exclude):
+            continue
+        try:
+            cmd = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if any(n in cmd for n in needles):
+            out.append((int(entry), cmd))
+    return out
