@@ -131,7 +131,7 @@ import json, sys
 m = json.load(open(sys.argv[1]))
 loop, meas = m.get("loop", {}), m.get("measures", {})
 print(f"compose-smoke: trial: condition {m.get('condition')}, {m.get('duration_s', 0):.1f} s, "
-      f"{m.get('laps', 0):.2f} laps ({m.get('end_reason')}); failure: {m.get('failure')}")
+      f"{m.get('laps', 0):.2f} laps ({m.get('end_reason')}); failure: {(m.get('failure') or {}).get('message')}")
 print(f"compose-smoke: master samples {loop.get('master_samples')}, late share {loop.get('late_share')}, "
       f"round trip p50 {loop.get('round_trip_p50_ms')} ms (requested {loop.get('requested_round_trip_ms')} ms), "
       f"RMS on path {meas.get('rms_on_path_m')} m; exits after the stop {m.get('exit_delay_s')} s")
