@@ -65,6 +65,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from ddteleop.ports import free_port, wait_port  # noqa: E402
+from services.common.conditions import CONDITIONS  # noqa: E402
 from services.common.host_noise import describe as describe_host_noise  # noqa: E402
 
 SERVICES = ("master", "slave", "assist", "operator", "recorder")
@@ -443,7 +444,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--duration", type=float, default=20.0, help="trial length, s")
     p.add_argument("--delay-ms", type=float, default=50.0, help="one-way delay of every link, ms")
-    p.add_argument("--condition", default="nP", choices=("nP", "Tk", "In", "Ha", "Na"))
+    p.add_argument("--condition", default="nP", choices=CONDITIONS)
     p.add_argument("--realtime-priority", type=int, default=10, metavar="N",
                    help="SCHED_FIFO priority of router, master, operator, slave, launcher, probe, floor (0: off)")
     p.add_argument("--json", metavar="FILE", help="also write the figures here")

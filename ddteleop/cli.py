@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError
 
 SERVICES = ("master", "slave", "assist", "operator", "recorder")
@@ -42,7 +43,7 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--config", metavar="FILE", default=_env("CONFIG"), help="TOML file of parameters [DDTELEOP_CONFIG]")
     g.add_argument("--set", metavar="SECTION.FIELD=VALUE", action="append", default=[], dest="overrides",
                    help="override one parameter, e.g. --set dd.mu=20 (repeatable)")
-    g.add_argument("--condition", choices=("nP", "Tk", "In", "Ha", "Na"), default=_env("CONDITION"),
+    g.add_argument("--condition", choices=CONDITIONS, default=_env("CONDITION"),
                    help="experimental condition, Sec. 5.3 [DDTELEOP_CONDITION]")
     g.add_argument("--delay-ms", type=float, default=_env("DELAY_MS"), help="one-way delay of every master<->slave link, ms [DDTELEOP_DELAY_MS]")
     g.add_argument("--jitter-ms", type=float, default=_env("JITTER_MS"), help="jitter of every link, ms [DDTELEOP_JITTER_MS]")

@@ -26,6 +26,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from services.common.bus import LINKS
+from services.common.conditions import CONDITIONS, DD_CONDITIONS
 from services.common.config import (
     ConfigError,
     build,
@@ -36,9 +38,6 @@ from services.common.config import (
     to_dict,
 )
 
-CONDITIONS = ("nP", "Tk", "In", "Ha", "Na")
-DD_CONDITIONS = ("nP", "Tk", "In")
-LINKS = ("command", "feedback", "video")
 
 
 @dataclass(frozen=True)

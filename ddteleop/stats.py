@@ -41,7 +41,7 @@ from scipy import stats as sps
 from statsmodels.stats.diagnostic import lilliefors
 from statsmodels.stats.multitest import multipletests
 
-from ddteleop.config import CONDITIONS, DD_CONDITIONS
+from services.common.conditions import CONDITIONS, DD_CONDITIONS
 
 MEASURES = (
     "rms_on_path_m",

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError
 
-ALL_CONDITIONS = ("nP", "Tk", "In", "Ha", "Na")
 # The study records through the conductor only (no recorder): slave/links is display only, so the
 # arm's link poses are not published (the same trial otherwise, bit for bit). A --set flag overrides.
 STUDY_OVERRIDES = ("slave.links_rate_hz=0",)
@@ -36,7 +36,7 @@ def add_study_args(p) -> None:
 
     add_config_args(p)
     p.add_argument("--subjects", type=int, default=12, help="number of emulated subjects (default 12, Sec. 5.4)")
-    p.add_argument("--conditions", default=",".join(ALL_CONDITIONS), help="comma-separated conditions (default all five)")
+    p.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated conditions (default all five)")
     add_runner_args(p)
     p.add_argument("--distributed", action="store_true", help="run each trial through the Zenoh services in real time")
     p.add_argument("--no-responses", action="store_true", help="skip the Fig. 5 response trials")
@@ -61,7 +61,7 @@ def condition_order(seed: int, subject: int, conditions) -> list[str]:
 
 def trial_seed(seed: int, subject: int, condition: str) -> int:
     """A trial's own seed: the same subject and condition give the same trial whatever the order."""
-    return int(np.random.default_rng([seed, subject, ALL_CONDITIONS.index(condition)]).integers(0, 2**31 - 1))
+    return int(np.random.default_rng([seed, subject, CONDITIONS.index(condition)]).integers(0, 2**31 - 1))
 
 
 def _trial_overrides(base_overrides, subject, condition, seed) -> list[str]:
@@ -202,8 +202,8 @@ def main(args) -> int:
 
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
     for c in conditions:
-        if c not in ALL_CONDITIONS:
-            raise ConfigError("--conditions", f"unknown condition {c!r} (known: {', '.join(ALL_CONDITIONS)})")
+        if c not in CONDITIONS:
+            raise ConfigError("--conditions", f"unknown condition {c!r} (known: {', '.join(CONDITIONS)})")
     if args.subjects < 1:
         raise ConfigError("--subjects", "must be >= 1")
     if args.jobs < 1:
@@ -232,7 +232,7 @@ def main(args) -> int:
         wall, jobs = time.perf_counter() - t0, 1
     else:
         rows, series, traces, wall, jobs = _run_on_dask(args, base.task(), config_path, plan, responses, t0)
-    rows.sort(key=lambda r: (r["subject"], ALL_CONDITIONS.index(r["condition"])))
+    rows.sort(key=lambda r: (r["subject"], CONDITIONS.index(r["condition"])))
     simulated = sum(r["duration_s"] for r in rows)
 
     write_trials_csv(out / "trials.csv", rows)

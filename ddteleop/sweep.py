@@ -25,9 +25,10 @@ from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
 
+from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError, parse_override
 
-from .study import ALL_CONDITIONS, ROW_MEASURES, STUDY_OVERRIDES, _trial_overrides, condition_order, run_one
+from .study import ROW_MEASURES, STUDY_OVERRIDES, _trial_overrides, condition_order, run_one
 
 # named preset sets: axis name -> the config key its values set
 PRESET_AXES = {"reward": "dd.preset"}
@@ -103,7 +104,7 @@ def add_sweep_args(p) -> None:
                         f"or a preset set ({', '.join(f'{k}: {v}' for k, v in PRESET_AXES.items())}); repeatable")
     p.add_argument("--zip", action="store_true", help="pair the axes value by value instead of crossing them")
     p.add_argument("--subjects", type=int, default=12, help="emulated subjects per grid point (default 12)")
-    p.add_argument("--conditions", default=",".join(ALL_CONDITIONS), help="comma-separated conditions (default all five)")
+    p.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated conditions (default all five)")
     add_runner_args(p)
     p.add_argument("--no-report", action="store_true", help="write the table only: no per-point statistics, no report")
     p.add_argument("--out", required=True, metavar="DIR", help="results; the same DIR again resumes the sweep")
@@ -112,8 +113,8 @@ def add_sweep_args(p) -> None:
 def parse_conditions(text: str) -> list[str]:
     conditions = [c.strip() for c in text.split(",") if c.strip()]
     for c in conditions:
-        if c not in ALL_CONDITIONS:
-            raise ConfigError("--conditions", f"unknown condition {c!r} (known: {', '.join(ALL_CONDITIONS)})")
+        if c not in CONDITIONS:
+            raise ConfigError("--conditions", f"unknown condition {c!r} (known: {', '.join(CONDITIONS)})")
     if not conditions or len(set(conditions)) != len(conditions):
         raise ConfigError("--conditions", f"need distinct conditions, got {text!r}")
     return conditions
@@ -245,7 +246,7 @@ def point_stats(args, axes, points, plan, journal, conditions) -> dict:
         if not all(e is not None and e["status"] == "ok" for e in entries):
             continue
         rows = [dict(e["row"], subject=t.subject, condition=t.condition, order=t.order) for t, e in zip(trials, entries)]
-        rows.sort(key=lambda r: (r["subject"], ALL_CONDITIONS.index(r["condition"])))
+        rows.sort(key=lambda r: (r["subject"], CONDITIONS.index(r["condition"])))
         series: dict = {}
         for t, e in zip(trials, entries):
             series.setdefault(t.subject, {})[t.condition] = e["pd12"]

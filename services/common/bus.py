@@ -67,6 +67,9 @@ class Sample(NamedTuple):
     fields: dict
 
 
+LINKS = ("command", "feedback", "video")  # master -> slave, slave -> master, slave -> operator's eyes
+
+
 @dataclass(frozen=True)
 class LinkConfig:
     """One emulated link (``command``, ``feedback``, ``video``): one-way delay, jitter, loss.

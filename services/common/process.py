@@ -35,14 +35,13 @@ import signal
 import threading
 from pathlib import Path
 
-from .bus import LinkConfig
+from .bus import LINKS, LinkConfig
 from .config import ConfigError
 from .zenoh_config import MODES, settings_from_args
 
 log = logging.getLogger("ddteleop.process")
 
 
-LINKS = ("command", "feedback", "video")
 # how long a service keeps its session open after its end markers for the recorder's acknowledgement
 # (the recorder's own drain_max_s): a recorder further behind loses the rest, and the accounting says so
 END_ACK_MAX_S = 5.0

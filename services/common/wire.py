@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import msgpack
 
+from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError
 
 SCHEMA_VERSION = 1
@@ -584,7 +585,7 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
         doc="Trial control: every node starts on `run` and stops (and exits) on `stop`.",
         fields={
             "state": Text("`run` or `stop`", choices=("run", "stop")),
-            "condition": Text("experimental condition", choices=("nP", "Tk", "In", "Ha", "Na")),
+            "condition": Text("experimental condition", choices=CONDITIONS),
             "reason": Text("why the state changed (free text)"),
         }),
 ]}

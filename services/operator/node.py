@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError, require_choice, require_positive
 from services.common.node import Node
 from services.common.task import Task
@@ -21,7 +22,6 @@ from services.common.task import Task
 from .emulator import FORCE_LIMIT_N, OperatorEmulator
 from .subjects import SubjectParams, expert_partner
 
-CONDITIONS = ("nP", "Tk", "In", "Ha", "Na")
 ZERO = [0.0, 0.0]
 _LIMITED_N2 = (0.999 * FORCE_LIMIT_N) ** 2  # a force this close to the limit counts as limited
 
