@@ -71,8 +71,13 @@ def main(argv=None) -> int:
         for delay in (float(x) for x in a.delays_ms.split(",")):
             for target in a.targets.split(","):
                 for fault in a.faults.split(","):
-                    cell = run_fault(fault, target, delay, out / f"{fault}-{target}-{delay:g}",
-                                     at_s=a.at_s, stop_s=a.stop_s)
+                    try:
+                        cell = run_fault(fault, target, delay, out / f"{fault}-{target}-{delay:g}",
+                                         at_s=a.at_s, stop_s=a.stop_s)
+                    except (RuntimeError, TimeoutError) as exc:  # a trial that never ran: its row says why
+                        cells.append({"fault": fault, "target": target, "delay_ms": delay, "error": str(exc)[-500:]})
+                        print(f"| {fault} | {target} | {delay:g} | ERROR: {str(exc).splitlines()[0][:120]} |", flush=True)
+                        continue
                     cells.append(cell)
                     print(row(cell), flush=True)
     finally:
