@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 import rerun.blueprint as rrb
 
+from services.common import wire
+
 from .batch import SEND_TIME
 
 
@@ -89,8 +91,9 @@ def blueprint(session: str, task=None, scene: dict | None = None) -> rrb.Bluepri
             f"{m}/stiffness_injected_J"]),
         decision,
         _series("errors (m)", [f"{m}/perpendicular_error_m", f"{fb}/tracking_error_m"]),
-        _series("delay and loop timing (ms)", [f"{rec}/injected_delay_ms/**", f"{m}/tick_late_ms",
-                                               f"{rec}/lag_ms"]),
+        _series("delay and loop timing (ms): each service's heartbeat lateness", [
+            f"{rec}/injected_delay_ms/**", f"{m}/tick_late_ms", f"{rec}/lag_ms",
+            *(f"{s(wire.heartbeat_stream(service))}/tick_late_ms" for service in wire.HEARTBEAT_SERVICES)]),
         row_shares=[3, 2, 1, 2, 2],
         name="signals",
     )
