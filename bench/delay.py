@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -36,6 +37,7 @@ if str(ROOT) not in sys.path:
 
 from ddteleop.ports import free_port, wait_port  # noqa: E402
 from services.common.host_noise import HostNoiseProbe, describe  # noqa: E402
+from services.common.orphans import stop_processes  # noqa: E402
 
 TARGET_MS = 0.5
 
@@ -125,14 +127,7 @@ def measure(delays_ms, duration_s: float, realtime_priority: int) -> dict:
     finally:
         if bus is not None:
             bus.close()
-        for p in (pub, router):
-            if p is not None and p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        stop_processes([p for p in (pub, router) if p is not None], signal.SIGTERM, 5.0)
 
 
 def report(r: dict) -> tuple[str, bool]:

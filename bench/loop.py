@@ -67,6 +67,7 @@ if str(ROOT) not in sys.path:
 from ddteleop.ports import free_port, wait_port  # noqa: E402
 from services.common.conditions import CONDITIONS  # noqa: E402
 from services.common.host_noise import describe as describe_host_noise  # noqa: E402
+from services.common.orphans import stop_processes  # noqa: E402
 
 SERVICES = ("master", "slave", "assist", "operator", "recorder")
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -256,14 +257,7 @@ def run(duration_s: float, delay_ms: float, condition: str, realtime_priority: i
         fanout = 1 + sum(1 for doc in m["services"].values() if doc.get("bus", {}).get("received", {}).get("master/state"))
         floor("fanout", subscribers=fanout)
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        stop_processes(reversed(procs), signal.SIGINT, 10.0)
         err.close()
     load_after = os.getloadavg()
 

@@ -36,6 +36,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from ddteleop.ports import free_port, wait_port  # noqa: E402
+from services.common.orphans import stop_processes  # noqa: E402
 from services.common.zenoh_bus import set_realtime  # noqa: E402
 from services.common.zenoh_config import RUNTIME_DEFAULT, zenoh_config  # noqa: E402
 
@@ -228,14 +229,7 @@ def measure_floor(samples: int = 1000, rate_hz: float = 1000.0, payload_bytes: i
             os.sched_setscheduler(0, *old_policy)
         if session is not None:
             session.close()
-        for p in reversed(children):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(reversed(children), signal.SIGTERM, 5.0)
     a = np.array(rows, dtype=float).reshape(-1, 3) / 1e3
     fanout = None
     if subscribers > 1:

@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from services.common.orphans import processes_matching
+from services.common.orphans import processes_matching, stop_processes
 
 from .ports import free_port
 
@@ -72,13 +72,7 @@ def run_fault(fault: str, target: str, delay_ms: float, out: Path, *, at_s: floa
         finally:
             if stopped_pid is not None:
                 _continue(stopped_pid)
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            stop_processes([proc], signal.SIGINT, 10.0)
     deadline = time.monotonic() + ORPHAN_WAIT_S
     while processes_matching(*needles) and time.monotonic() < deadline:
         time.sleep(0.05)

@@ -21,8 +21,8 @@ from pathlib import Path
 
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
-from services.common.liveness import RunQueueWait, failure_record
-from services.common.orphans import die_with_parent
+from services.common.liveness import failure_record
+from services.common.orphans import die_with_parent, stop_processes
 from services.common.process import END_ACK_MAX_S
 
 from .accounting import accounting, failure as accounting_failure
@@ -45,7 +45,6 @@ class Children:
         self.log_dir = log_dir
         self._logs = []
         self.exited_at: dict[str, float] = {}  # time.monotonic() when each child was seen gone
-        self.run_queue = RunQueueWait()  # how long each child's loop waited for a CPU (starved, not hung)
         self._watch = None
         self._done = threading.Event()
 
@@ -70,14 +69,10 @@ class Children:
 
     def _watch_exits(self) -> None:
         # exit times to 10 ms, whatever the main thread is doing (how "exits within 2 s" is measured)
-        k = 0
         while not self._done.wait(0.01):
-            k += 1
             for n, p in list(self.procs.items()):
                 if n not in self.exited_at and p.poll() is not None:
                     self.exited_at[n] = time.monotonic()
-                elif k % 5 == 0:
-                    self.run_queue.sample(n, p.pid, time.monotonic())
 
     def dead(self) -> list[tuple[str, int]]:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None and p.returncode != 0]
@@ -111,17 +106,9 @@ class Children:
 
     def stop_all(self) -> None:
         self._done.set()
-        for name, proc in self.procs.items():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 3.0
-        for name, proc in self.procs.items():
-            try:
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                log.warning("%s (pid %d) did not stop on SIGINT; killing it", name, proc.pid)
-                proc.kill()
-                proc.wait()
+        names = {proc.pid: name for name, proc in self.procs.items()}
+        stop_processes(self.procs.values(), signal.SIGINT, 3.0, on_kill=lambda p: log.warning(
+            "%s (pid %d) did not stop on SIGINT; killing it", names[p.pid], p.pid))
         for f in self._logs:
             f.close()
 
@@ -143,7 +130,7 @@ def _read_summaries(summaries: Path, services, wait_s: float = 0.0) -> dict:
 
 
 def conduct(config, out: Path, router: str, services, *, presence_timeout_s: float, abort=None,
-            bus_factory=None, exited=None, kill=None, cpu_wait_share=None, realtime_priority: int | None = None,
+            bus_factory=None, exited=None, kill=None, realtime_priority: int | None = None,
             zenoh_mode: str = "client", secure: str | None = None) -> tuple[int, dict]:
     """Run one trial with services that are already starting (by the launcher or by compose).
 
@@ -153,8 +140,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     has exited. A token that vanishes during the trial ends it as a failure naming the service;
     ``abort()`` returning a message does the same (the launcher reports a dead child that way, with
     its exit code). A service whose heartbeat stops while its token stays is hung: the trial stops
-    for it too, and ``kill(service)`` (the launcher's) ends its process at once, unless
-    ``cpu_wait_share(service, window_s)`` (the launcher's) shows it was starved of CPU; ``failure`` in the
+    for it too (unless it was starved of CPU: ``liveness.RunQueueWait``), and ``kill(service)`` (the
+    launcher's) ends its process at once; ``failure`` in the
     metrics is a ``liveness.failure_record``. SIGINT/SIGTERM during the trial stop it in order (the ``stop`` sample goes out,
     the services exit by themselves) and give status 130. ``secure``: the secure profile's
     certificate directory; the conductor's session holds the ``conductor`` certificate.
@@ -177,7 +164,6 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
                                                      links=config.links, realtime_priority=realtime_priority)
     conductor = Conductor(config, task)
     conductor.expected = tuple(s for s in services if wire.heartbeat_stream(s))
-    conductor.cpu_wait_share = cpu_wait_share
     gone_at: dict[str, float] = {}  # time.monotonic() when each service's token was heard going
     gone = threading.Condition()
     token_sub = None
@@ -458,8 +444,7 @@ def launch(args) -> int:
                 _wait_recorder(args.router, config.trial.session, args.presence_timeout, abort, secure)
         children.watch()
         status, _ = conduct(config, out, args.router, services, presence_timeout_s=args.presence_timeout, abort=abort,
-                            exited=lambda: dict(children.exited_at), kill=children.kill,
-                            cpu_wait_share=children.run_queue.share, realtime_priority=rt,
+                            exited=lambda: dict(children.exited_at), kill=children.kill, realtime_priority=rt,
                             zenoh_mode=zenoh_mode, secure=secure)
     except (ChildDied, TimeoutError) as exc:
         what = "interrupted (Ctrl-C) before the trial started" if interrupted["flag"] else str(exc)

@@ -21,7 +21,8 @@ import numpy as np
 
 from services.common import wire
 from services.common.host_noise import describe as describe_host_noise
-from services.common.liveness import ALL, STARVED_SHARE, LivenessConfig, LivenessWatch, failure_record
+from services.common.liveness import (ALL, STARVED_SHARE, LivenessConfig, LivenessWatch, RunQueueWait,
+                                      failure_record, local_host_key)
 from services.common.node import Node
 
 log = logging.getLogger("ddteleop.trial")
@@ -74,9 +75,12 @@ class Conductor(Node):
         self.liveness = LivenessWatch(live.silence_s, live.check_period_s,
                                       {s: live.silence_s_of(s) for s in wire.HEARTBEAT_SERVICES})
         self.expected: tuple[str, ...] = ()  # services watched from the start even if never heard
-        # (service, window_s) -> share of the window its loop waited for a CPU, or None (the
-        # launcher's, which knows the processes; liveness.RunQueueWait)
-        self.cpu_wait_share = None
+        # (service, window_s) -> the share of the window its process waited for a CPU, or None:
+        # from /proc for the services on this machine (their heartbeats say which); a test may replace it
+        self.cpu_wait_share = self._run_queue_share
+        self._run_queue = RunQueueWait()
+        self._host_key = local_host_key()
+        self.local_pids: dict[str, int] = {}  # the watched services whose /proc this process can read
         self.starved_s: dict[str, float] = {}  # the longest silence excused as starvation, per service
 
     def attach(self, bus):
@@ -141,14 +145,28 @@ class Conductor(Node):
     def _on_heartbeat(self, sample):
         # the arrival stamp, taken where the sample reached this process: a conductor whose own loop
         # is behind must not see the others as silent
-        self.liveness.heard(sample.stream.split("/", 1)[0], sample.recv_ns)
+        service = sample.stream.split("/", 1)[0]
+        self.liveness.heard(service, sample.recv_ns)
+        self._run_queue.forget(service)
+        f = sample.fields
+        if f["pid"] and f["host"] and f["host"] == self._host_key:
+            self.local_pids[service] = f["pid"]
+
+    def _run_queue_share(self, service: str, window_s: float) -> float | None:
+        return self._run_queue.share(service, window_s)
 
     def _check_liveness(self, now_ns):
         if self.start_ns is None or self._stopping:
             return
         for service in self.expected:
             self.liveness.watch(service, self.start_ns)
-        silent = [(s, t) for s, t in self.liveness.check(now_ns) if not self._starved(s, t)]
+        found = self.liveness.check(now_ns)
+        # once a silence is half way to a hang, look at how its process is scheduled
+        half_ns = self.liveness_config.silence_s * 5e8
+        for service, silent_ns in self.liveness.silent_ns.items():
+            if silent_ns >= half_ns and service in self.local_pids:
+                self._run_queue.sample(service, self.local_pids[service], now_ns / 1e9)
+        silent = [(s, t) for s, t in found if not self._starved(s, t)]
         if not silent:
             return
         service, silent_s = silent[0]

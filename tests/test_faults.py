@@ -1,6 +1,8 @@
 """Fault injection over real processes: a slice of bench/faults.py's matrix (ddteleop/faults.py).
 
-A death and a hang of the master and of the router, at 100 ms: each is named with its kind, the
+A death and a hang of the master and of the router, with no delay (so that the slave's watchdog
+acts before the trial's stop reaches it: with a delay the commands still on the link keep it busy
+until then, bench/faults.py's table): each is named with its kind, the
 trial stops and exits non-zero, metrics.json is written, the recording is readable, no process
 is left. Time figures are asserted only where a busy host cannot break them: the detection comes
 after at least the silence that defines it, and the bounds above are hang guards.
@@ -14,7 +16,7 @@ from ddteleop.faults import run_fault
 from services.common.liveness import LivenessConfig
 
 pytestmark = pytest.mark.zenoh
-DELAY_MS = 100.0
+DELAY_MS = 0.0
 LIVE = LivenessConfig()
 
 

@@ -26,7 +26,7 @@ from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.process import END_ACK_MAX_S
 from services.common.host_noise import allowance_ms
-from services.common.orphans import processes_matching
+from services.common.orphans import processes_matching, stop_processes
 from services.evaluation import TRIAL_FIELDS, evaluate_trial
 
 pytestmark = pytest.mark.zenoh
@@ -112,13 +112,7 @@ class Launch:
         return processes_matching(*self.needles)
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_processes([self.proc], signal.SIGINT, 10.0)
         for pid, _ in self.leftovers():
             try:
                 os.kill(pid, signal.SIGKILL)

@@ -193,7 +193,7 @@ def _spin_child(cpu: int):
 
 def test_run_queue_wait_tells_a_starved_process_from_a_stopped_one():
     """Two busy loops on one CPU wait for it about half the time each; a stopped process waits for
-    none (it is not runnable). Read from /proc/<pid>/schedstat, as the launcher does."""
+    none (it is not runnable). Read from /proc/<pid>/task/*/schedstat, as the conductor does."""
     import os
     import signal
     import time
@@ -203,24 +203,33 @@ def test_run_queue_wait_tells_a_starved_process_from_a_stopped_one():
     cpu = sorted(os.sched_getaffinity(0))[0]
     procs = [_spin_child(cpu), _spin_child(cpu)]
     try:
-        os.kill(procs[1].pid, signal.SIGSTOP)
-        time.sleep(0.3)
-        os.kill(procs[1].pid, signal.SIGCONT)
         waits = RunQueueWait()
         t0 = time.monotonic()
         for _ in range(11):
-            now = time.monotonic() - t0
-            waits.sample("spinning", procs[0].pid, now)
+            waits.sample("spinning", procs[0].pid, time.monotonic() - t0)
             time.sleep(0.1)
         assert waits.share("spinning", 0.8) >= STARVED_SHARE  # its twin takes the CPU half the time
         os.kill(procs[0].pid, signal.SIGSTOP)
+        time.sleep(0.05)
         stopped = RunQueueWait()
         for k in range(6):
             stopped.sample("stopped", procs[0].pid, k * 0.1)
             time.sleep(0.1)
         assert stopped.share("stopped", 0.4) == 0.0
         assert stopped.share("nobody", 0.4) is None
+        stopped.forget("stopped")
+        assert stopped.share("stopped", 0.4) is None
     finally:
         for p in procs:
             p.kill()
             p.wait()
+
+
+def test_a_heartbeat_says_where_its_sender_runs_so_the_conductor_can_read_its_proc():
+    config = short_trial("trial.duration_s=1")
+    conductor, nodes, bus = run_memory_trial(config)
+    import os
+
+    from services.common.liveness import local_host_key
+
+    assert local_host_key() and conductor.local_pids == {n.name: os.getpid() for n in nodes}

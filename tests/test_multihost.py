@@ -24,6 +24,7 @@ import pytest
 
 from ddteleop.ports import free_port, wait_port
 from services.common.host_noise import allowance_ms
+from services.common.orphans import stop_processes
 from services.common.process import END_ACK_MAX_S
 
 pytestmark = pytest.mark.zenoh
@@ -53,15 +54,7 @@ def start(tmp_path):
         return p
 
     yield run
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    stop_processes(procs, signal.SIGTERM, 5.0)
 
 
 def test_a_trial_across_two_linked_routers_has_twice_the_delay_as_round_trip(tmp_path, start):

@@ -25,6 +25,7 @@ import zenoh
 
 from ddteleop.certs import common_name, make_certs
 from ddteleop.ports import free_port, wait_port
+from services.common.orphans import stop_processes
 from services.common import wire
 from services.common.config import ConfigError
 from services.common.zenoh_config import zenoh_config
@@ -53,12 +54,7 @@ def _start_router(certs, log_dir):
 
 
 def _stop(proc):
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    stop_processes([proc], signal.SIGINT, 10.0)
 
 
 @pytest.fixture(scope="module")

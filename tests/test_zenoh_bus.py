@@ -24,6 +24,7 @@ import zenoh
 from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.bus import LinkConfig
+from services.common.orphans import stop_processes
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, saturated
 from services.common.zenoh_bus import Doorbell, ZenohBus, present_services, wait_for_presence
@@ -52,15 +53,7 @@ class Procs:
         return self.start([sys.executable, "-c", textwrap.dedent(code), *map(str, args)])
 
     def stop_all(self):
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(self.procs, signal.SIGTERM, 3.0)
 
 
 @pytest.fixture(scope="module")

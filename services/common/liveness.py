@@ -15,17 +15,20 @@ checks run on time, the medium is what is silent: ``check`` reports that as ``AL
 conductor names a router fault (in client mode every sample goes through the router).
 
 A process can also be silent because it gets no CPU: on a saturated host the scheduler may leave a
-normal-priority service waiting behind the real-time loops for longer than ``silence_s``. Where the
-watcher knows the process (the launcher's children), it asks how much of the silence the
-process's loop thread spent runnable but waiting for a CPU (``/proc/<pid>/schedstat``,
-``RunQueueWait``); ``STARVED_SHARE`` or more is starvation, excused up to ``starved_max_s``. A
-stopped process (SIGSTOP) is not runnable and a deadlocked one sleeps: both wait for no CPU.
+normal-priority service waiting behind the real-time loops for longer than ``silence_s``. Each
+heartbeat carries its sender's pid and ``local_host_key()``; where the watcher shares the machine
+and PID namespace, it samples the silent process's threads once the silence is half way to a hang
+and asks how much of it one of them spent runnable but waiting for a CPU
+(``/proc/<pid>/task/*/schedstat``, ``RunQueueWait``); ``STARVED_SHARE`` or more is starvation,
+excused up to ``starved_max_s``. A stopped process (SIGSTOP) is not runnable and a deadlocked one
+sleeps: neither waits for a CPU.
 
 The watch is pure: arrival times and check times come from the caller, on any clock.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 from .config import ConfigError, require_positive
@@ -160,35 +163,65 @@ def failure_record(kind: str, message: str, service: str | None = None,
 
 
 class RunQueueWait:
-    """How long a process's main thread (the service's loop) waited for a CPU while runnable, from
-    the kernel's ``/proc/<pid>/schedstat`` (its second field, ns), sampled by ``sample(now_s)``."""
+    """How long a process's threads waited for a CPU while runnable, from the kernel's
+    ``/proc/<pid>/task/<tid>/schedstat`` (second field, ns), sampled by ``sample``. ``share`` is the
+    largest share of a window any one thread spent so: the loop's own thread when the scheduler
+    leaves it behind, or the thread it waits on (a Zenoh thread holding the GIL) when that one is
+    starved. A stopped or deadlocked process has no thread that waits for a CPU."""
 
     def __init__(self, keep_s: float = 10.0):
-        import threading
-
         self.keep_s = keep_s
-        self._history: dict[str, list[tuple[float, int]]] = {}
-        self._lock = threading.Lock()  # sampled on the launcher's watcher thread, read on the conductor's
+        self._history: dict[str, list[tuple[float, dict[int, int]]]] = {}
+
+    @staticmethod
+    def _read(pid: int) -> dict[int, int] | None:
+        out = {}
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:  # gone
+            return None
+        for tid in tids:
+            try:
+                with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+                    out[int(tid)] = int(f.read().split()[1])
+            except (OSError, ValueError, IndexError):  # a thread gone meanwhile, or no schedstat
+                continue
+        return out or None
 
     def sample(self, name: str, pid: int, now_s: float) -> None:
-        try:
-            with open(f"/proc/{pid}/schedstat") as f:
-                wait_ns = int(f.read().split()[1])
-        except (OSError, ValueError, IndexError):  # gone, or a kernel without schedstat
+        waits = self._read(pid)
+        if waits is None:
             return
-        with self._lock:
-            h = self._history.setdefault(name, [])
-            h.append((now_s, wait_ns))
-            while h and now_s - h[0][0] > self.keep_s:
-                h.pop(0)
+        h = self._history.setdefault(name, [])
+        h.append((now_s, waits))
+        while h and now_s - h[0][0] > self.keep_s:
+            h.pop(0)
+
+    def forget(self, name: str) -> None:
+        """Start over (it was heard again: the next silence is a new one)."""
+        self._history.pop(name, None)
 
     def share(self, name: str, window_s: float) -> float | None:
-        """The share of the last ``window_s`` it spent waiting for a CPU (None: not known)."""
-        with self._lock:
-            h = list(self._history.get(name) or ())
+        """The largest share of (up to) the last ``window_s`` one of its threads spent waiting for a
+        CPU (None: fewer than two samples)."""
+        h = self._history.get(name) or []
         if len(h) < 2:
             return None
-        now_s, now_wait = h[-1]
-        then = next(((t, w) for t, w in reversed(h) if now_s - t >= window_s), h[0])
-        span = now_s - then[0]
-        return (now_wait - then[1]) / 1e9 / span if span > 0 else None
+        now_s, now_waits = h[-1]
+        then_s, then_waits = next(((t, w) for t, w in reversed(h) if now_s - t >= window_s), h[0])
+        span = now_s - then_s
+        if span <= 0:
+            return None
+        grown = [now_waits[tid] - then_waits[tid] for tid in now_waits.keys() & then_waits.keys()]
+        return max(grown, default=0) / 1e9 / span
+
+
+def local_host_key() -> str:
+    """This machine's boot and PID namespace: two processes with the same key can read each other's
+    ``/proc/<pid>`` (a heartbeat carries its sender's; "" where it cannot be known)."""
+    try:
+        with open("/proc/sys/kernel/random/boot_id") as f:
+            boot = f.read().strip()
+        return f"{boot}:{os.stat('/proc/self/ns/pid').st_ino}"
+    except OSError:
+        return ""

@@ -11,9 +11,13 @@ from its own loop, so a watcher can tell a hung loop from a live one (``liveness
 
 from __future__ import annotations
 
+import os
+
 from . import wire
 from .config import ConfigError
-from .liveness import LivenessConfig
+from .liveness import LivenessConfig, local_host_key
+
+_HOST_KEY = local_host_key()  # what a heartbeat says of its sender's machine
 
 
 class Node:
@@ -43,7 +47,8 @@ class Node:
     def _beat(self, now_ns: int) -> None:
         timer = self._beat_timer
         due_ns = timer.next_ns - timer.period_ns  # the bus has already moved it to the next deadline
-        self._beat_pub.put({"tick_late_ms": min(max(0, now_ns - due_ns) / 1e6, wire.TICK_LATE_MAX_MS)})
+        self._beat_pub.put({"tick_late_ms": min(max(0, now_ns - due_ns) / 1e6, wire.TICK_LATE_MAX_MS),
+                            "pid": os.getpid(), "host": _HOST_KEY})
 
     def _on_trial(self, sample) -> None:
         fields = sample.fields

@@ -41,3 +41,28 @@ def processes_matching(*needles: str, exclude: int | None = None) -> list[tuple[
         if any(n in cmd for n in needles):
             out.append((int(entry), cmd))
     return out
+
+
+def stop_processes(procs, sig: int = signal.SIGINT, timeout_s: float = 5.0, on_kill=None) -> None:
+    """Stop ``procs`` (``subprocess.Popen``s) in order: ``sig`` to every one still running, then
+    wait for all of them together at most ``timeout_s``, then SIGKILL whichever is left (a stopped
+    process takes no other signal) and reap it. ``on_kill(proc)`` is told of each kill."""
+    import subprocess
+    import time
+
+    procs = list(procs)
+    for proc in procs:
+        if proc.poll() is None:
+            try:
+                proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + timeout_s
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            if on_kill is not None:
+                on_kill(proc)
+            proc.kill()
+            proc.wait()

@@ -599,7 +599,10 @@ def _heartbeat(service: str) -> StreamSpec:
         f"{service}/heartbeat", service, "20 Hz (`[liveness] heartbeat_hz`)", priority="interactive",
         doc="The service's loop is running: a timer of its loop sends it (`services/common/liveness.py`), so "
             "a process whose loop hangs falls silent though its presence token stays.",
-        fields={"tick_late_ms": Num(0.0, TICK_LATE_MAX_MS, "ms", "how late this beat ran after its deadline (the loop's lag)")})
+        fields={"tick_late_ms": Num(0.0, TICK_LATE_MAX_MS, "ms", "how late this beat ran after its deadline (the loop's lag)"),
+                "pid": Int(0, 2**31 - 1, "-", "the sender's process id (0: not known)"),
+                "host": Text("the sender's boot id and PID namespace (`liveness.local_host_key`): a watcher "
+                             "with the same can read its /proc/<pid> ('' : not known)", max_len=96)})
 
 
 # Every service that publishes data beats; the recorder's own beat follows the end markers below.
