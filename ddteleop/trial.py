@@ -254,7 +254,8 @@ def build_node(name: str, config, task):
         from services.assist.dd import DDModel
         from services.master.node import MasterNode
         return MasterNode(config.master, config.admittance, task, trial.condition,
-                          prior_stiffness_N_m=DDModel(config.dd).state.stiffness_N_m, passivity=config.passivity)
+                          prior_stiffness_N_m=DDModel(config.dd).state.stiffness_N_m, passivity=config.passivity,
+                          feedback_rate_hz=config.slave.physics_rate_hz, assist_period_s=config.measures.window_s)
     if name == "slave":
         from services.slave.node import SlaveNode
         return SlaveNode(config.slave, task, passivity=config.passivity)

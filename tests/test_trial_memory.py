@@ -27,6 +27,8 @@ def test_each_condition_closes_the_loop(condition):
     assert a["progress_m"][-1] > 0.02  # the operator moved the master along the path
     slave = next(n for n in nodes if n.name == "slave").summary()
     assert slave["steps"] > 500 and slave["max_tracking_error_m"] < 0.01  # the slave followed
+    master = next(n for n in nodes if n.name == "master").summary()
+    assert master["feedback_stale_events"] == 0 and master["assist_stale_events"] == 0  # no watchdog fired
     for key in MEASURE_KEYS:
         assert key in metrics["measures"]
     assert math.isfinite(metrics["measures"]["rms_on_path_m"])

@@ -527,6 +527,8 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
             "stiffness_N_m": Num(0.0, 1e5, "N/m", "perpendicular stiffness k_perp in use (eq. 10)"),
             "on_path": Bool("outside every obstacle's arc-length zone (on the path, Sec. 5.2)"),
             "tick_late_ms": Num(0.0, 1e4, "ms", "how late this tick ran after its deadline"),
+            "feedback_holding": Bool("no fresh slave feedback for feedback_timeout_periods beyond the feedback link's jitter: contact is faded out and not rendered"),
+            "assist_holding": Bool("no fresh assist state for assist_timeout_periods: k_perp is held at its last value"),
         }),
     StreamSpec(
         "master/command", "master", "1 kHz", priority="real_time",

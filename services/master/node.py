@@ -5,10 +5,30 @@ the slave's feedback through the delayed ``feedback`` link (its contact force is
 operator). Out: ``master/state`` (everything the measures need) and ``master/command``, the
 position the slave follows through the delayed ``command`` link.
 
-Fallbacks for a dead or silent peer, each counted in ``summary()``: no hand force for
-``hand_timeout_s`` -> zero hand force (the person let go); no assistance state for
-``assist_timeout_s`` -> the last stiffness is held; no slave feedback for ``feedback_timeout_s`` ->
-no contact force is rendered. A stiffness outside [stiffness_min, stiffness_max] is clamped.
+Fallbacks for a dead or silent peer, each counted in ``summary()``:
+
+* no hand force for ``hand_timeout_s`` (50 ms) -> zero hand force (the person let go);
+* watchdogs on the two inputs peers send at a nominal rate, by arrival time, each an explicit hold
+  state on ``master/state`` (``feedback_holding``, ``assist_holding``) with its holds and resumes
+  counted (``feedback_stale_events`` / ``feedback_resume_events``, ``assist_stale_events`` /
+  ``assist_resume_events``, the ticks held ``*_stale_ticks``, the timeouts ``*_hold_after_s``):
+
+  - no fresh slave feedback for ``feedback_timeout_periods`` (5) periods of the slave's physics
+    rate (240 Hz: 21 ms) plus twice the feedback link's jitter (the most it can hold a sample back
+    behind the one before): contact rendering stops. The contact force being rendered fades out
+    linearly over ``resume_ramp_s`` (50 ms) rather than dropping at once, then nothing is
+    rendered; the first fresh sample (and the very first one) ramps it back in over the same time.
+    The passivity layer needs no reset: its observer works on cumulative energies, so the slave's
+    energy the first fresh sample brings is the true budget, and the controller damps whatever
+    the faded-out stale force would take beyond it;
+  - no fresh assist state for ``assist_timeout_periods`` (3) observation windows (0.3 s): k⊥ is held
+    at its last value; the first fresh sample is ramped to over ``resume_ramp_s`` from the value held
+    (the fixture's observer counts the energy each change injects).
+
+  Before the first sample of each arrives the master waits (``*_waiting_ticks``), which is no hold:
+  no contact is rendered and k⊥ is the DD model's prior.
+
+A stiffness outside [stiffness_min, stiffness_max] is clamped.
 
 Passivity (``services/common/passivity.py``, ``[passivity]``): the master owns the channel's master
 port and the guidance fixture's port. With ``method = "tdpa"`` the contact force is rendered at
@@ -23,7 +43,8 @@ import math
 
 from dataclasses import dataclass
 
-from services.common.config import ConfigError, require_finite, require_non_negative, require_positive
+from services.common.config import (ConfigError, require_finite, require_non_negative, require_positive,
+                                     require_range)
 from services.common.node import Node
 from services.common.passivity import ChannelPort, FixturePort, PassivityConfig, damping_force
 from services.common.task import Task
@@ -41,8 +62,23 @@ class MasterConfig:
     stiffness_min_N_m: float = 100.0  # k_low: the fixture never goes softer under a DD condition
     stiffness_max_N_m: float = 1000.0  # k_high
     hand_timeout_s: float = 0.05
-    assist_timeout_s: float = 0.5
-    feedback_timeout_s: float = 0.5
+    # The watchdogs on the two inputs peers send at a nominal rate: hold when no fresh sample arrived
+    # for this many of the stream's periods beyond what its link's jitter can hold back.
+    # Slave feedback (the slave's physics rate, 240 Hz): 5 periods, 21 ms, the ~20 ms the slave
+    # allows the master's commands (Franka, UR and dVRK stop after 20-30 ms); a hold by loss alone
+    # takes five samples lost in a row, 10^-10 per sample at 1 % loss.
+    feedback_timeout_periods: float = 5.0
+    # Assist state (one DD step per measures.window_s, 100 ms): 3 windows. k⊥ is held whether or not
+    # the hold is declared, so the count only says when it is reported; one missing window is a busy
+    # host, three are a stalled assist.
+    assist_timeout_periods: float = 3.0
+    # After a hold, what comes back is ramped in linearly over this time (the slave's resume is
+    # rate limited the same way): the contact force from zero, k⊥ from the value held. A feedback
+    # hold also fades the contact force out over it: dropping a rendered push at once makes the
+    # hand, braced against it, lurch into the obstacle. 50 ms: twice the admittance's fastest time
+    # constant (m / b across the path, 5 kg / 200 N s/m = 25 ms), so the master follows the ramp
+    # rather than being kicked, and a stale contact is felt for at most the timeout plus 50 ms.
+    resume_ramp_s: float = 0.05
     render_contact_force: bool = True
     # Reflecting a stiff slave contact through a delayed link makes the master bounce (a classic
     # force-position teleoperation instability); without the passivity layer ([passivity] method =
@@ -58,8 +94,11 @@ class MasterConfig:
         if self.stiffness_min_N_m > self.stiffness_max_N_m:
             raise ConfigError("stiffness_min_N_m", "must be <= stiffness_max_N_m")
         require_finite("initial_stiffness_N_m", self.initial_stiffness_N_m)
-        for name in ("hand_timeout_s", "assist_timeout_s", "feedback_timeout_s"):
-            require_positive(name, getattr(self, name))
+        require_positive("hand_timeout_s", self.hand_timeout_s)
+        for name in ("feedback_timeout_periods", "assist_timeout_periods"):
+            # under one period every sample would be late
+            require_range(name, getattr(self, name), 1.0, 1e4)
+        require_range("resume_ramp_s", self.resume_ramp_s, 0.0, 10.0)
         require_non_negative("contact_force_gain", self.contact_force_gain)
         require_non_negative("contact_force_cutoff_hz", self.contact_force_cutoff_hz)
         require_non_negative("contact_force_max_N", self.contact_force_max_N)
@@ -71,10 +110,21 @@ class MasterNode(Node):
     name = "master"
 
     def __init__(self, config: MasterConfig, admittance: AdmittanceConfig, task: Task, condition: str,
-                 prior_stiffness_N_m: float | None = None, passivity: PassivityConfig | None = None):
+                 prior_stiffness_N_m: float | None = None, passivity: PassivityConfig | None = None,
+                 feedback_rate_hz: float | None = None, assist_period_s: float | None = None):
         """``prior_stiffness_N_m``: the DD model's k⊥ before any evidence, used until the first
-        assist sample arrives unless ``config.initial_stiffness_N_m`` >= 0 says otherwise."""
+        assist sample arrives unless ``config.initial_stiffness_N_m`` >= 0 says otherwise.
+        ``feedback_rate_hz`` (the slave's physics rate) and ``assist_period_s`` (the measures'
+        window) are the nominal rates the watchdogs count periods of; default: those configs' defaults."""
         super().__init__()
+        if feedback_rate_hz is None:
+            from services.slave.config import SlaveConfig
+            feedback_rate_hz = SlaveConfig().physics_rate_hz
+        if assist_period_s is None:
+            from services.assist.measures import MeasuresConfig
+            assist_period_s = MeasuresConfig().window_s
+        require_positive("feedback_rate_hz", feedback_rate_hz)
+        require_positive("assist_period_s", assist_period_s)
         self.config = config
         self.passivity = passivity = passivity or PassivityConfig()
         self.task = task
@@ -94,6 +144,7 @@ class MasterNode(Node):
         self._partner = (ZERO, -1)
         self._feedback = (ZERO, -1)
         self._assist_ns = -1
+        self._assist_stiffness_N_m = self.stiffness_N_m  # the newest k⊥ the assistance sent (clamped)
         self._period_ns = int(round(1e9 / config.rate_hz))
         cutoff = config.contact_force_cutoff_hz
         self._contact_alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff / config.rate_hz) if cutoff > 0 else 1.0
@@ -111,17 +162,37 @@ class MasterNode(Node):
         self.channel = ChannelPort()
         self.fixture = FixturePort()
         self._dt_s = admittance.dt_s
-        # the staleness limits in ns (floats), compared in the tick
+        # the staleness limits in ns (floats), compared in the tick; attach() adds the feedback link's jitter
         self._hand_timeout_ns = config.hand_timeout_s * 1e9
-        self._feedback_timeout_ns = config.feedback_timeout_s * 1e9
-        self._assist_timeout_ns = config.assist_timeout_s * 1e9
-        self.counts = {"ticks": 0, "hand_stale_ticks": 0, "assist_stale_ticks": 0, "feedback_stale_ticks": 0,
+        self._feedback_period_s = 1.0 / feedback_rate_hz
+        self._feedback_timeout_ns = config.feedback_timeout_periods * self._feedback_period_s * 1e9
+        self._assist_timeout_ns = config.assist_timeout_periods * assist_period_s * 1e9
+        self.feedback_holding = False
+        self.assist_holding = False
+        # the ramps after a hold, per tick: the rendered contact's scale (0 until the first feedback
+        # arrives, so that one ramps in as well) and how far k⊥ has gone from the value held (1: there)
+        ramp_ticks = config.resume_ramp_s * config.rate_hz
+        self._ramp_step = 1.0 / ramp_ticks if ramp_ticks > 1.0 else 1.0
+        self._contact_scale = 0.0
+        self._stiffness_ramp = 1.0
+        self._stiffness_held_N_m = self.stiffness_N_m
+        self.counts = {"ticks": 0, "hand_stale_ticks": 0,
+                       "assist_waiting_ticks": 0, "assist_stale_ticks": 0, "assist_stale_events": 0,
+                       "assist_resume_events": 0,
+                       "feedback_waiting_ticks": 0, "feedback_stale_ticks": 0, "feedback_stale_events": 0,
+                       "feedback_resume_events": 0,
                        "stiffness_clamped": 0, "late_ticks": 0}
         self.max_late_ms = 0.0
 
     # ------------------------------------------------------------------ wiring
     def attach(self, bus):
         super().attach(bus)
+        link = bus.links.get("feedback")
+        # a sample arrives up to 2 x jitter after the one before it would (that one early by the
+        # jitter, this one late by it): late by design, not missing
+        jitter_ms = link.jitter_ms if link is not None else 0.0
+        self._feedback_timeout_ns = (self.config.feedback_timeout_periods * self._feedback_period_s
+                                     + 2.0 * jitter_ms / 1e3) * 1e9
         self.state_pub = bus.publisher("master", "state", express=True)
         self.command_pub = bus.publisher("master", "command", express=True)
         bus.subscribe("operator/hand_force", self._on_hand)
@@ -148,7 +219,9 @@ class MasterNode(Node):
         if k < lo or k > hi:
             self.counts["stiffness_clamped"] += 1
             k = min(max(k, lo), hi)
-        self.stiffness_N_m = k
+        self._assist_stiffness_N_m = k
+        if self._assist_ns < 0:  # the first: the DD model's prior, as the master started from (no ramp)
+            self.stiffness_N_m = self._stiffness_held_N_m = k
         self._assist_ns = sample.recv_ns
 
     # ------------------------------------------------------------------ control tick
@@ -179,25 +252,58 @@ class MasterNode(Node):
             if recv_ns < 0 or now_ns - recv_ns > self._hand_timeout_ns:
                 counts["hand_stale_ticks"] += 1
                 partner = ZERO
+        # slave feedback: a hold fades the last contact out; a fresh sample after it (or the first
+        # one) ramps the contact back in
         measured_contact, recv_ns = self._feedback
-        if recv_ns < 0 or now_ns - recv_ns > self._feedback_timeout_ns:
+        if recv_ns < 0:  # the first feedback is still on its way over the link
+            counts["feedback_waiting_ticks"] += 1
+        elif now_ns - recv_ns > self._feedback_timeout_ns:
             counts["feedback_stale_ticks"] += 1
-            measured_contact = ZERO
-        if self._render:  # the contact force as felt: gain, first-order low-pass, cap
+            if not self.feedback_holding:
+                counts["feedback_stale_events"] += 1
+                self.feedback_holding = True
+        elif self.feedback_holding:
+            counts["feedback_resume_events"] += 1
+            self.feedback_holding = False
+        scale = self._contact_scale
+        if recv_ns < 0 or self.feedback_holding:
+            if scale > 0.0:
+                scale = scale - self._ramp_step if scale > self._ramp_step else 0.0
+        elif scale < 1.0:
+            scale = scale + self._ramp_step if scale + self._ramp_step < 1.0 else 1.0
+        self._contact_scale = scale
+        if self._render and scale > 0.0:  # the contact force as felt: gain, first-order low-pass, cap
             a = self._contact_alpha
             c = self._contact
             c[0] += a * (self._contact_gain * measured_contact[0] - c[0])
             c[1] += a * (self._contact_gain * measured_contact[1] - c[1])
             norm = math.hypot(c[0], c[1])
             if norm > self._contact_max_N:
-                scale = self._contact_max_N / norm
-                contact = (c[0] * scale, c[1] * scale)
-            else:
-                contact = (c[0], c[1])
+                scale *= self._contact_max_N / norm
+            contact = (c[0] * scale, c[1] * scale)
         else:
             contact = ZERO
-        if self.uses_fixture and (self._assist_ns < 0 or now_ns - self._assist_ns > self._assist_timeout_ns):
-            counts["assist_stale_ticks"] += 1
+        if self.uses_fixture:  # assist state: k⊥ held while it is silent, ramped to the fresh value after
+            if self._assist_ns < 0:
+                counts["assist_waiting_ticks"] += 1
+            elif now_ns - self._assist_ns > self._assist_timeout_ns:
+                counts["assist_stale_ticks"] += 1
+                if not self.assist_holding:
+                    counts["assist_stale_events"] += 1
+                    self.assist_holding = True
+            elif self.assist_holding:
+                counts["assist_resume_events"] += 1
+                self.assist_holding = False
+                self._stiffness_held_N_m = self.stiffness_N_m
+                self._stiffness_ramp = 0.0
+            if not self.assist_holding:
+                r = self._stiffness_ramp
+                if r < 1.0:
+                    r = self._stiffness_ramp = r + self._ramp_step if r + self._ramp_step < 1.0 else 1.0
+                    held = self._stiffness_held_N_m
+                    self.stiffness_N_m = held + r * (self._assist_stiffness_N_m - held)
+                else:
+                    self.stiffness_N_m = self._assist_stiffness_N_m
 
         # the passivity controllers (eqs. P4, P6) on the motion this tick will make: the admittance's
         # velocity at the end of the tick and how it answers an extra force
@@ -278,9 +384,14 @@ class MasterNode(Node):
             "stiffness_N_m": self.stiffness_N_m,
             "on_path": task.on_path(new_proj.arc_length_m),
             "tick_late_ms": late_ms,
+            "feedback_holding": self.feedback_holding,
+            "assist_holding": self.assist_holding,
         })
 
     def summary(self) -> dict:
         return {**super().summary(), **self.counts, "max_late_ms": self.max_late_ms,
+                # the watchdogs' timeouts in use: the periods configured plus the feedback link's jitter
+                "feedback_hold_after_s": self._feedback_timeout_ns / 1e9,
+                "assist_hold_after_s": self._assist_timeout_ns / 1e9 if self.uses_fixture else None,  # no fixture: no watchdog
                 "passivity_method": self.passivity.method,
                 "progress_m": self.progress_m, "laps": self.progress_m / self.task.length_m}
