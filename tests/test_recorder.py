@@ -181,7 +181,9 @@ def test_blueprint_and_static_layout_are_in_the_file(trial):
     assert rrd.recording_ids == [recording_id_for(SESSION)]
     ents = set(rrd.entities())
     for e in ("task/path", "task/obstacles", "task/master", "task/master_trail", "task/slave", "task/hand_force",
-              "task/guidance_force", "recorder/injected_delay_ms/command", "recorder/lag_ms", "recorder/gaps"):
+              "task/guidance_force", "recorder/injected_delay_ms/command", "recorder/lag_ms", "recorder/gaps",
+              # the watchdog holds the layout plots side by side
+              "slave/feedback/holding", "master/state/feedback_holding", "master/state/assist_holding"):
         assert f"ddteleop/{SESSION}/{e}" in ents, e
     # display entities at the display rate, not at 1 kHz; the whole-trial trace once a second
     n = rrd.row_counts()[f"ddteleop/{SESSION}/task/master"]

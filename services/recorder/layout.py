@@ -5,7 +5,8 @@ vectors) over the slave's 3D scene, with the recorder's events (sequence gaps, t
 Middle: the assistance (k⊥, p_I and α, the evidence w_I, w_T and Δw, T_P and I_P). Right: forces
 (with the passivity controllers' forces), next to them the passivity layer's energies (each port's
 observer, what each controller dissipated, what the k⊥ changes injected), the decision z under
-them, errors, and delay and loop timing. Every time series shares the
+them, errors, delay and loop timing, and the watchdogs' holds (the slave's on a silent master, the
+master's on silent feedback and assistance). Every time series shares the
 ``send_time`` timeline, so the decision state lines up with the forces.
 """
 
@@ -91,7 +92,8 @@ def blueprint(session: str, task=None, scene: dict | None = None) -> rrb.Bluepri
         _series("errors (m)", [f"{m}/perpendicular_error_m", f"{fb}/tracking_error_m"]),
         _series("delay and loop timing (ms)", [f"{rec}/injected_delay_ms/**", f"{m}/tick_late_ms",
                                                f"{rec}/lag_ms"]),
-        row_shares=[3, 2, 1, 2, 2],
+        _series("watchdog holds (1: held)", [f"{fb}/holding", f"{m}/feedback_holding", f"{m}/assist_holding"]),
+        row_shares=[3, 2, 1, 2, 2, 1],
         name="signals",
     )
     left = rrb.Vertical(task_view, rrb.Tabs(scene_view, events, name="scene and events"), row_shares=[3, 2])
