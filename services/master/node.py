@@ -391,7 +391,8 @@ class MasterNode(Node):
     def summary(self) -> dict:
         return {**super().summary(), **self.counts, "max_late_ms": self.max_late_ms,
                 # the watchdogs' timeouts in use: the periods configured plus the feedback link's jitter
+                # (no fixture: no assist watchdog)
                 "feedback_hold_after_s": self._feedback_timeout_ns / 1e9,
-                "assist_hold_after_s": self._assist_timeout_ns / 1e9 if self.uses_fixture else None,  # no fixture: no watchdog
+                "assist_hold_after_s": self._assist_timeout_ns / 1e9 if self.uses_fixture else None,
                 "passivity_method": self.passivity.method,
                 "progress_m": self.progress_m, "laps": self.progress_m / self.task.length_m}
