@@ -28,7 +28,7 @@ from services.common.orphans import stop_processes
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, saturated
 from services.common.zenoh_bus import Doorbell, ZenohBus, present_services, wait_for_presence
-from services.common.zenoh_config import (MAX_MESSAGE_BYTES, RUNTIME_DEFAULT, ZenohSettings, build_config, multicast_enabled,
+from services.common.zenoh_config import (BLOCK_MAX_US, MAX_MESSAGE_BYTES, RUNTIME_DEFAULT, ZenohSettings, build_config, multicast_enabled,
                                          use_runtime_default, zenoh_config)
 
 pytestmark = pytest.mark.zenoh
@@ -561,6 +561,9 @@ def test_service_process_rejects_a_bad_link_flag(procs):
 
 # ---------------------------------------------------------------------- zenoh_config (no network)
 
+BLOCK_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+
+
 def _json(conf, key):
     return json.loads(conf.get_json(key))
 
@@ -570,7 +573,11 @@ def test_config_defaults_are_loopback_and_multicast_is_off():
     assert _json(c, "mode") == "client" and _json(c, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
     assert not multicast_enabled(c)
     assert _json(c, "transport/link/rx/max_message_size") == MAX_MESSAGE_BYTES
+    # Zenoh's own 5 s let a stopped recorder freeze the control loops (a sample's receivers share its
+    # publisher's fate): a put waits at most BLOCK_MAX_US for a receiver that takes nothing
+    assert _json(c, BLOCK_KEY) == BLOCK_MAX_US == 300_000
     r = build_config(ZenohSettings(mode="router"), env={})
+    assert _json(r, BLOCK_KEY) == BLOCK_MAX_US
     assert _json(r, "listen/endpoints") == ["tcp/127.0.0.1:7447"]
     p = build_config(ZenohSettings(mode="peer", connect=("tcp/127.0.0.1:9",)), env={})
     assert _json(p, "listen/endpoints") == ["tcp/127.0.0.1:0"] and _json(p, "connect/endpoints") == ["tcp/127.0.0.1:9"]
@@ -583,6 +590,9 @@ def test_config_file_and_env_with_flags_overriding_and_multicast_forced_off(tmp_
     c = build_config(ZenohSettings(config_file=str(f)), env={})
     assert _json(c, "mode") == "peer" and _json(c, "listen/endpoints") == ["tcp/127.0.0.1:12345"]
     assert not multicast_enabled(c)
+    g = tmp_path / "block.json5"  # a file's own limit is kept
+    g.write_text('{ transport: { link: { tx: { queue: { congestion_control: { block: { wait_before_close: 1000000 } } } } } } }')
+    assert _json(build_config(ZenohSettings(config_file=str(g)), env={}), BLOCK_KEY) == 1_000_000
     c = build_config(ZenohSettings(), env={"ZENOH_CONFIG": str(f)})
     assert _json(c, "mode") == "peer"
     c = build_config(ZenohSettings(mode="client", connect=("tcp/127.0.0.1:5",), config_file=str(f)), env={})
@@ -782,3 +792,4 @@ def test_zenoh_threads_run_one_priority_above_the_loop(router, procs, request):
     assert set(zenoh_threads.values()) == {11}, zenoh_threads
     # Python's own threads (the main loop's and the callbacks') stay at the loop's priority or below
     assert all(v <= 10 for k, v in doc["threads"].items() if k not in zenoh_threads)
+

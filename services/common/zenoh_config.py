@@ -18,7 +18,9 @@ ping-pong one-way p50 from 163 to 113 us (docs/runtime.md). ``ZENOH_RUNTIME='()'
 same addresses, and every endpoint must be ``tls/``.
 
 A received Zenoh message is limited to ``MAX_MESSAGE_BYTES`` (64 KiB; Zenoh's default is 1 GiB)
-unless a file sets another limit, so an oversize sample is dropped before it is reassembled.
+unless a file sets another limit, so an oversize sample is dropped before it is reassembled. A put
+waits at most ``BLOCK_MAX_US`` (0.3 s; Zenoh's default is 5 s) for a receiver that takes nothing,
+then Zenoh closes the link to it, so a stopped receiver cannot freeze a control loop for longer.
 
 Multicast scouting is **always off**, even if the file turns it on: every process is told where
 the router is, so discovery on the LAN would only let strangers' sessions (another trial, another
@@ -47,6 +49,15 @@ RUNTIME_ENV_VAR = "ZENOH_RUNTIME"
 # before any of it reaches Python; well above the wire's 32 KiB payload limit (wire.MAX_PAYLOAD_BYTES)
 MAX_MESSAGE_BYTES = 64 * 1024
 ZENOH_DEFAULT_MAX_MESSAGE_BYTES = 1 << 30
+# How long a blocking put may wait for a receiver that takes nothing (its socket's buffers and the
+# link's queue full) before Zenoh closes that link. Zenoh's default, 5 s, let a stopped recorder
+# freeze the master's and the slave's loops: every receiver of a sample shares its publisher's fate
+# (eclipse-zenoh/zenoh#2585). The buffers hold seconds of a trial's traffic first, so a receiver
+# that is merely behind (its Zenoh threads still read) never gets here; one cut off loses samples,
+# which the recording's accounting reports.
+BLOCK_MAX_US = 300_000
+ZENOH_DEFAULT_BLOCK_MAX_US = 5_000_000
+_BLOCK_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
 RUNTIME_DEFAULT = "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1), tx: (worker_threads: 1))"
 
 
@@ -122,6 +133,8 @@ def build_config(settings: ZenohSettings, env=None) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     if json.loads(conf.get_json("transport/link/rx/max_message_size")) == ZENOH_DEFAULT_MAX_MESSAGE_BYTES:
         conf.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))  # unless a file set one
+    if json.loads(conf.get_json(_BLOCK_KEY)) == ZENOH_DEFAULT_BLOCK_MAX_US:
+        conf.insert_json5(_BLOCK_KEY, str(BLOCK_MAX_US))  # likewise
     if settings.secure:
         from .zenoh_secure import apply_secure
 
