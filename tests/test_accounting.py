@@ -25,7 +25,8 @@ def test_every_sample_recorded_is_accounted_for():
     acc = accounting(summaries())
     assert acc["checked"] and acc["unexplained"] == 0 and failure(acc) is None
     assert acc["streams"]["master/state"] == {"sent": 1000, "recorded": 1000, "before_recorder": 0,
-                                              "congestion_dropped": 0, "unexplained": 0, "rejected": {"not_msgpack": 4}}
+                                              "congestion_dropped": 0, "inbox_full": 0, "unexplained": 0,
+                                              "rejected": {"not_msgpack": 4}}
 
 
 def test_samples_before_the_recorder_and_display_drops_are_explained():
@@ -53,6 +54,26 @@ def test_a_gap_a_lost_tail_a_duplicate_or_a_silent_stream_is_unexplained():
     # the conductor's launcher/trial with nothing received
     acc = accounting(summaries(), {"sent": {"launcher/trial": 2}})
     assert acc["streams"]["launcher/trial"]["unexplained"] == 2
+
+
+def test_the_recorders_full_inbox_explains_its_gaps_and_no_more_and_other_drops_are_listed():
+    """The recorder's bus dropped samples as inbox_full (its inbox at its bound): they explain the
+    stream's gaps, up to their number, never more (a stranger's drops on the same key are in the
+    count too); every other service's drops are listed by service and reason, outside the sum."""
+    s = summaries(received=990, within=10)
+    s["recorder"]["node"]["bus_dropped"] = {"master/state": {"inbox_full": 10}, "master/command": {"inbox_full": 50}}
+    s["slave"]["bus"]["dropped"] = {"master/command": {"second_publisher": 50000, "link_full": 3}}
+    acc = accounting(s)
+    assert acc["unexplained"] == 0 and failure(acc) is None
+    assert acc["streams"]["master/state"]["inbox_full"] == 10
+    # a stranger's 50 dropped, none of the master's missing: nothing to explain, nothing made up
+    assert acc["streams"]["master/command"]["inbox_full"] == 0
+    assert acc["streams"]["master/command"]["dropped_by"] == {"slave": {"second_publisher": 50000, "link_full": 3}}
+    # fewer full-inbox drops than the gap: the rest stays unexplained
+    s["recorder"]["node"]["bus_dropped"]["master/state"]["inbox_full"] = 4
+    acc = accounting(s)
+    assert acc["streams"]["master/state"]["inbox_full"] == 4 and acc["streams"]["master/state"]["unexplained"] == 6
+    assert "master/state +6" in failure(acc)
 
 
 def test_without_a_recorder_summary_nothing_is_checked():

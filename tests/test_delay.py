@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from services.common.bus import LinkConfig
 from services.common.config import ConfigError
-from services.common.delay import DelayLine, loss_draw
+from services.common.delay import DelayLine, line_capacity, loss_draw
 
 MS = 1_000_000
 
@@ -74,7 +74,7 @@ def test_jitter_is_uniform_around_the_delay_when_samples_are_sparse():
 
 
 def test_jitter_at_1khz_stays_in_band_and_never_reorders():
-    line = DelayLine(LinkConfig(delay_ms=20.0, jitter_ms=5.0, seed=3))
+    line = DelayLine(LinkConfig(delay_ms=20.0, jitter_ms=5.0, seed=3), capacity=5000)  # nothing is popped
     arrivals = np.arange(5000) * MS
     for i, t in enumerate(arrivals):
         line.push(int(t), i)
@@ -103,7 +103,7 @@ def test_loss_rate_is_close_to_p(p):
     # the draw is a hash of (seed, key, publisher, seq), here seq = push index: over 20000 seqs its
     # share below p must look like independent Bernoulli(p) trials
     n = 20000
-    line = DelayLine(LinkConfig(delay_ms=1.0, loss=p, seed=7))
+    line = DelayLine(LinkConfig(delay_ms=1.0, loss=p, seed=7), capacity=n)  # nothing is popped
     kept = sum(line.push(i * MS, i) for i in range(n))
     sigma = (p * (1 - p) / n) ** 0.5
     assert abs((n - kept) / n - p) < 4 * sigma
@@ -115,7 +115,7 @@ def test_loss_rate_is_close_to_p(p):
 
 def test_every_line_of_a_link_loses_the_same_samples_whatever_its_jitter_generator():
     cfg = LinkConfig(delay_ms=20.0, jitter_ms=5.0, loss=0.2, seed=4)
-    lines = [DelayLine(cfg, np.random.default_rng(i), key="feedback/slave/feedback") for i in range(3)]
+    lines = [DelayLine(cfg, np.random.default_rng(i), key="feedback/slave/feedback", capacity=5000) for i in range(3)]
     kept = [[line.push(i * MS, i, "slave", i) for i in range(5000)] for line in lines]
     assert kept[0] == kept[1] == kept[2] and 800 < kept[0].count(False) < 1200
     # the decision is loss_draw's, so another process computes the same
@@ -125,7 +125,7 @@ def test_every_line_of_a_link_loses_the_same_samples_whatever_its_jitter_generat
     # another link, publisher or seed loses other samples
     for key, pub, seed in (("video/slave/feedback", "slave", 4), ("feedback/slave/feedback", "slave2", 4),
                            ("feedback/slave/feedback", "slave", 5)):
-        line = DelayLine(LinkConfig(delay_ms=20.0, loss=0.2, seed=seed), key=key)
+        line = DelayLine(LinkConfig(delay_ms=20.0, loss=0.2, seed=seed), key=key, capacity=5000)
         assert [line.push(i * MS, i, pub, i) for i in range(5000)] != kept[0]
 
 
@@ -188,3 +188,31 @@ def test_link_config_validation_names_the_parameter():
             LinkConfig(**kwargs)
         assert info.value.parameter == name
     LinkConfig(delay_ms=200.0, jitter_ms=200.0, loss=0.999, seed=2**40)
+
+
+def test_a_line_holds_its_links_delay_and_jitter_plus_a_stall_at_twice_the_fastest_rate_and_refuses_more():
+    """The bound (delay.line_capacity): 2 x 1 kHz x (delay + jitter + 2 s); a sample beyond it is
+    refused (None), counted, and changes nothing of what the line holds; the link's loss is decided
+    first (a lost sample is lost, not refused). Popping makes room again."""
+    assert [line_capacity(LinkConfig(delay_ms=d, jitter_ms=j)) for d, j in ((0, 0), (100, 0), (500, 0), (100, 20))] \
+        == [4000, 4200, 5000, 4240]
+    line = DelayLine(LinkConfig(delay_ms=100.0))
+    assert line.capacity == 4200
+    # a 1 kHz stream through a 100 ms link, popped as it comes due: it holds ~100, never near the bound
+    for i in range(3000):
+        assert line.push(i * MS, i) is True
+        line.pop_due(i * MS)
+    assert len(line) == 100 and line.peak == 101 and line.full == 0
+    # a burst beyond the bound (a small one here): the first 50 queued, the rest refused
+    line = DelayLine(LinkConfig(delay_ms=100.0), capacity=50)
+    results = [line.push(i * 100_000, i) for i in range(80)]
+    assert results == [True] * 50 + [None] * 30
+    assert line.counts() == {"pushed": 80, "dropped": 0, "full": 30, "released": 0, "pending": 50, "capacity": 50,
+                             "peak": 50}
+    assert line.pop_due(10**12) == list(range(50))  # the first 50, in order, at their release
+    assert line.push(10**12, "again") is True
+    lossy = DelayLine(LinkConfig(delay_ms=1.0, loss=0.5, seed=1), capacity=1)
+    got = [lossy.push(i * MS, i, "m", i) for i in range(40)]
+    assert got.count(True) == 1 and got.count(False) == lossy.dropped > 0 and got.count(None) == lossy.full > 0
+    with pytest.raises(ValueError):
+        DelayLine(LinkConfig(), capacity=0)

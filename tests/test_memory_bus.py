@@ -160,6 +160,53 @@ def test_a_seq_not_above_its_publishers_last_is_dropped_and_a_restart_or_second_
     assert c["restarts"] == {"master/command": {"m": 1}}
 
 
+def _command(publisher, seq, x=0.0):
+    return wire.encode("master/command", {"publisher": publisher, "seq": seq, "t_ns": 0},
+                       {"position_m": [x, 0.0], "velocity_m_s": ZERO, "energy_in_J": 0.0})
+
+
+def test_a_full_delay_line_drops_counted_as_link_full_and_logged_rate_limited(caplog):
+    """The line's bound (delay.line_capacity, 4,200 at 100 ms): a burst beyond it at one instant (a
+    receiver's backlog after a stall, a flood) keeps the first 4,200, in order and at their release
+    time, and drops the rest as link_full on the stream, never as the link's own loss; the log says
+    so a few times, not once per drop; once the line has drained, samples pass again."""
+    bus = MemoryBus("t", links={"command": LinkConfig(delay_ms=100.0)})
+    got = []
+    bus.subscribe("master/command", got.append, link="command")
+    for seq in range(5000):
+        bus.inject("master/command", _command("m", seq))
+    bus.run(until_ns=200 * MS)
+    assert [s.seq for s in got] == list(range(4200)) and {s.recv_ns for s in got} == {100 * MS}
+    bus.inject("master/command", _command("m", 5000))
+    bus.run(until_ns=400 * MS)
+    assert got[-1].seq == 5000 and got[-1].recv_ns == 300 * MS
+    c = bus.counters()
+    assert c["dropped"] == {"master/command": {"link_full": 800}}
+    assert c["link_dropped"] == {"command": 0} and c["link_pending"] == {"command": 0}
+    assert c["link_bound"] == {"command": {"capacity": 4200, "peak": 4200}}
+    logged = [r for r in caplog.records if "link_full" in r.getMessage()]
+    assert 1 <= len(logged) <= 6  # the first 5, then every 1000th
+
+
+def test_a_sole_publisher_subscription_follows_the_first_publisher_alone():
+    """``sole_publisher``: the first publisher heard drives it (its restart too); another's samples
+    are dropped as second_publisher before the link, and counted; a plain subscription on the same
+    bus (the recorder's) still gets both."""
+    bus = MemoryBus("t", links={"command": LinkConfig(delay_ms=10.0)})
+    sole, every = [], []
+    bus.subscribe("master/command", lambda s: sole.append((s.publisher, s.seq)), link="command", sole_publisher=True)
+    bus.subscribe("master/command", lambda s: every.append((s.publisher, s.seq)))
+    for publisher, seq in [("m", 0), ("x", 0), ("m", 1), ("x", 1), ("x", 2), ("m", 0), ("m", 1)]:
+        bus.inject("master/command", _command(publisher, seq))
+    bus.run(until_ns=50 * MS)
+    assert sole == [("m", 0), ("m", 1), ("m", 0), ("m", 1)]
+    assert every == [("m", 0), ("x", 0), ("m", 1), ("x", 1), ("x", 2), ("m", 0), ("m", 1)]
+    c = bus.counters()
+    assert c["dropped"] == {"master/command": {"second_publisher": 3}}
+    assert c["publishers"] == {"master/command": ["m", "x"]} and c["restarts"] == {"master/command": {"m": 1}}
+    assert c["link_bound"]["command"]["peak"] <= 4  # the stranger's samples never entered the line
+
+
 def test_publishing_garbage_raises_in_the_publisher_and_sends_nothing():
     bus = MemoryBus("t")
     got = []

@@ -459,6 +459,6 @@ def test_a_count_never_reached_closes_at_drain_max_and_is_unaccounted_for(tmp_pa
     row = acc["streams"]["master/state"]
     assert acc["checked"] and acc["unexplained"] == 20
     assert row == {"sent": late.sent, "recorded": late.sent - 20, "before_recorder": 0, "congestion_dropped": 0,
-                   "unexplained": 20}
+                   "inbox_full": 0, "unexplained": 20}
     assert acc["streams"]["launcher/trial"]["unexplained"] == 0
     assert "master/state +20" in accounting_failure(acc)

@@ -209,3 +209,32 @@ def test_a_silent_master_is_held_within_20_ms_beyond_the_jitter_then_resumed(rig
 
     steady = rig_factory(jitter_ms=jitter_ms).run(1.5).node.summary()
     assert steady["stale_events"] == 0 and steady["stale_steps"] == 0
+
+
+def test_a_strangers_10khz_commands_never_move_the_tip(rig_factory):
+    """A second publisher on master/command (a stranger, 10 kHz of valid commands 10 cm off the path
+    for 1 s, starting after the master): the slave follows the master alone, bit for bit as without
+    it; every one of the stranger's samples is dropped as second_publisher before the command link,
+    so the link's line never holds more than the master's 40 ms."""
+    def run(flood):
+        rig = rig_factory()
+        if flood:
+            pub = rig.bus.publisher("stranger", "master/command")
+            start_ns, stop_ns = int(0.5e9), int(1.5e9)
+
+            def tick(now_ns):
+                if start_ns <= now_ns < stop_ns:
+                    x, y = rig.position_at(now_ns)
+                    pub.put({"position_m": [x, y + 0.1], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0})
+            rig.bus.timer(0.0001, tick)
+        rig.run(2.0)
+        return rig
+
+    quiet, flooded = run(False), run(True)
+    assert [s.fields["position_m"] for s in flooded.feedback] == [s.fields["position_m"] for s in quiet.feedback]
+    assert {s.fields["command_seq"] for s in flooded.feedback} == {s.fields["command_seq"] for s in quiet.feedback}
+    c = flooded.bus.counters()
+    assert c["dropped"] == {"master/command": {"second_publisher": 10000}}
+    assert c["publishers"]["master/command"] == ["master", "stranger"]
+    assert c["link_bound"]["command"]["peak"] <= DELAY_MS + 2
+    assert flooded.node.summary()["commands_received"] == quiet.node.summary()["commands_received"]

@@ -13,14 +13,19 @@ goes on, because one bug must not take down the robot link).
     {"sent":        {stream: n},              # samples this bus published
      "received":    {stream: n},              # valid samples decoded, per subscription
      "delivered":   {stream: n},              # handed to a callback (after the link, if any)
-     "dropped":     {stream: {reason: n}},    # invalid payloads (reasons: wire.REASONS), and
-                                              # STALE_SEQ: a seq not above its publisher's last
+     "dropped":     {stream: {reason: n}},    # invalid payloads (reasons: wire.REASONS),
+                                              # STALE_SEQ: a seq not above its publisher's last,
+                                              # LINK_FULL: a delay line at its bound (per subscription),
+                                              # SECOND_PUBLISHER: refused by a sole_publisher subscription,
+                                              # INBOX_FULL (Zenoh bus): the inbox at its bound
      "publishers":  {stream: [name, ...]},    # who was heard on each stream, in order: a second
                                               # one on a stream is logged as an event
      "restarts":    {stream: {publisher: n}}, # seq back to 0: the publisher started again
      "link_dropped": {link: n},               # samples the link's emulated loss lost, each once
                                               # (however many subscriptions of this bus are behind it)
      "link_pending": {link: n},               # in a delay line right now
+     "link_bound":  {link: {"capacity", "peak"}}, # a line's bound (delay.line_capacity) and the
+                                              # most any line of the link held
      "callback_errors": {where: n},           # where: a stream, "timer" or "call_at"
      "delivered_late_ns": {"count", "mean", "max", "over_1ms"},  # link releases and call_at runs
                                               # after their time (always 0 on the memory bus)
@@ -49,6 +54,13 @@ LATE_NS = 1_000_000  # a tick or release more than 1 ms after its time counts as
 # the drop reason of a sample whose seq is not above the last one from its publisher on its
 # stream: a duplicate, a replay, or a reordering no link here makes (a delay line keeps order)
 STALE_SEQ = "stale_seq"
+# the drop reason of a sample that found its subscription's delay line full (delay.line_capacity)
+LINK_FULL = "link_full"
+# the drop reason of a sample from another publisher than the one a ``sole_publisher`` subscription
+# follows (the first it heard): a stranger's commands never reach the slave's controller
+SECOND_PUBLISHER = "second_publisher"
+# the drop reason of a sample that found the Zenoh bus's inbox at its bound (zenoh_bus.INBOX_MAX)
+INBOX_FULL = "inbox_full"
 
 
 class Sample(NamedTuple):
@@ -149,9 +161,11 @@ class ValuePublisher(Publisher):
 
 
 class Subscription:
-    __slots__ = ("stream", "key", "callback", "link", "line", "received", "delivered", "handle")
+    """``sole``: deliver only the first publisher heard (``driver``); samples of any other are dropped."""
 
-    def __init__(self, stream, key, callback, link, line):
+    __slots__ = ("stream", "key", "callback", "link", "line", "received", "delivered", "handle", "sole", "driver")
+
+    def __init__(self, stream, key, callback, link, line, sole=False):
         self.stream = stream
         self.key = key
         self.callback = callback
@@ -160,6 +174,8 @@ class Subscription:
         self.received = 0
         self.delivered = 0
         self.handle = None
+        self.sole = sole
+        self.driver = None
 
 
 class Timer:
@@ -273,8 +289,12 @@ class Bus(ABC):
         self._publishers.append(pub)
         return pub
 
-    def subscribe(self, stream: str, callback, *, link: str | None = None) -> Subscription:
-        """``callback(sample)`` for every valid sample of ``stream``, through link ``link`` if given."""
+    def subscribe(self, stream: str, callback, *, link: str | None = None, sole_publisher: bool = False) -> Subscription:
+        """``callback(sample)`` for every valid sample of ``stream``, through link ``link`` if given.
+
+        ``sole_publisher``: only the samples of the first publisher this subscription hears (what
+        drives a robot follows one master); any other's are dropped as ``SECOND_PUBLISHER`` before
+        the link, counted and logged. A restart of that publisher (seq 0 again) is still it."""
         key = wire.key(self.session, stream)
         line = None
         if link is not None:
@@ -285,7 +305,7 @@ class Bus(ABC):
             index = sum(1 for s in self._all_subs if s.link == link)
             rng = np.random.default_rng([self.links[link].seed, zlib.crc32(link.encode()), index])
             line = DelayLine(self.links[link], rng, key=f"{link}/{stream}")
-        sub = Subscription(stream, key, callback, link, line)
+        sub = Subscription(stream, key, callback, link, line, bool(sole_publisher))
         self._subs.setdefault(stream, []).append(sub)
         self._all_subs.append(sub)
         self._declare_subscription(sub)
@@ -316,11 +336,14 @@ class Bus(ABC):
     def counters(self) -> dict:
         received, delivered = {}, {}
         pending: dict[str, int] = {name: 0 for name in self.links}
+        bound: dict[str, dict] = {}
         for s in self._all_subs:
             received[s.stream] = received.get(s.stream, 0) + s.received
             delivered[s.stream] = delivered.get(s.stream, 0) + s.delivered
             if s.line is not None:
                 pending[s.link] += len(s.line)
+                b = bound.setdefault(s.link, {"capacity": s.line.capacity, "peak": 0})
+                b["peak"] = max(b["peak"], s.line.peak)
         n, total, mx, over = self._late
         return {
             "sent": dict(self._sent),
@@ -331,6 +354,7 @@ class Bus(ABC):
             "publishers": {k: list(v) for k, v in self._publishers_heard.items()},
             "restarts": {k: dict(v) for k, v in self._restarts.items()},
             "link_pending": pending,
+            "link_bound": bound,
             "callback_errors": dict(self._callback_errors),
             "delivered_late_ns": {"count": n, "mean": total / n if n else 0.0, "max": mx, "over_1ms": over},
             "timers": {t.name: t.stats() for t in self._timers},
@@ -430,6 +454,13 @@ class Bus(ABC):
         lost = ()  # links that lost this sample (the loss is keyed on it: the same for each subscription)
         for sub in subs:
             # copies are made before any callback can touch the original, which goes to the last
+            if sub.sole:
+                if sub.driver is None:
+                    sub.driver = publisher
+                elif publisher != sub.driver:
+                    self._drop_reason(spec.name, SECOND_PUBLISHER, "from %r: its subscriber follows %r alone",
+                                      publisher, sub.driver)
+                    continue
             f = fields if sub is last else spec.copy_fields(fields)
             sub.received += 1
             line = sub.line
@@ -440,11 +471,16 @@ class Bus(ABC):
                     sub.callback(sample)
                 except Exception as exc:  # noqa: BLE001 - a node bug must not stop the bus
                     self._callback_failed(sub.stream, exc)
-            elif line.push(recv_ns, (head, f), publisher, seq):
-                heapq.heappush(self._events, (line.last_release_ns, next(self._counter), self._release_cb, sub))
-            elif sub.link not in lost:
-                lost += (sub.link,)
-                self._link_dropped[sub.link] += 1
+            else:
+                queued = line.push(recv_ns, (head, f), publisher, seq)
+                if queued:
+                    heapq.heappush(self._events, (line.last_release_ns, next(self._counter), self._release_cb, sub))
+                elif queued is None:  # the line at its bound
+                    self._drop_reason(spec.name, LINK_FULL, "from %r: the %s link's delay line holds %d (its bound)",
+                                      publisher, sub.link, line.capacity)
+                elif sub.link not in lost:
+                    lost += (sub.link,)
+                    self._link_dropped[sub.link] += 1
 
     def _release(self, sub: Subscription, now_ns: int) -> None:
         for release_ns, (head, fields) in sub.line.pop_due_timed(now_ns):
@@ -514,6 +550,12 @@ class Bus(ABC):
             per[publisher] = per.get(publisher, 0) + 1
             self._rlog(("restart", stream, publisher), logging.WARNING,
                        "%s from %r: seq back to 0 after %d (the publisher started again)", stream, publisher, seen)
+
+    def _drop_reason(self, stream: str, reason: str, why: str, *args) -> None:
+        """A valid sample not handed on, counted per stream and ``reason``, logged rate-limited."""
+        per = self._dropped.setdefault(stream, {})
+        per[reason] = per.get(reason, 0) + 1
+        self._rlog(("drop", stream, reason), logging.WARNING, "dropped a sample on %s (%s) " + why, stream, reason, *args)
 
     def _drop_stale(self, stream: str, publisher: str, seq: int, seen: int) -> None:
         per = self._dropped.setdefault(stream, {})

@@ -13,16 +13,37 @@ which is also what a teleoperation channel with sequence numbers does). ``jitter
 is required by ``LinkConfig``, so a release is never earlier than its arrival. The owner asks for
 ``pop_due(now_ns)`` at or after ``next_release_ns()``; the buses schedule that on their clock.
 Zero delay goes through the same path (release = arrival).
+
+Bounded: a line holds at most ``capacity`` items (``line_capacity``, the rule below); a sample that
+finds it full is refused (``push`` returns ``None``), the owner counts and logs it, and it is never
+an exception. The rule: a line must hold every sample of its stream that can be in it at once,
+
+    capacity = ceil(SAFETY_FACTOR * STREAM_RATE_HZ * (delay + jitter + STALL_S))
+
+the samples of the link's delay and jitter at the fastest stream's rate, plus the backlog a
+receiving process stalled for ``STALL_S`` gets in one burst when it runs again, twice over:
+4,000 items at 0 ms, 4,200 at 100 ms, 5,000 at 500 ms (a 1 kHz stream fills half of it; a line's
+item is ~0.5 KB, so ~2.5 MB at most).
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from collections import deque
 
 import numpy as np
 
 _BLOCK = 1024  # jitter draws are made in blocks: one numpy call per 1024 samples, not per sample
+
+STREAM_RATE_HZ = 1000.0  # the fastest stream a link carries at the paper's values (master/command, 1 kHz)
+STALL_S = 2.0  # a receiver stalled this long (the fault matrix's SIGSTOP) gets its backlog at once after it
+SAFETY_FACTOR = 2.0  # room for twice that: a stream at up to 2 kHz, or a longer stall
+
+
+def line_capacity(config) -> int:
+    """How many items a line of link ``config`` (delay_ms, jitter_ms) may hold (the module's rule)."""
+    return math.ceil(SAFETY_FACTOR * STREAM_RATE_HZ * ((config.delay_ms + config.jitter_ms) / 1e3 + STALL_S))
 
 
 def loss_draw(seed: int, key: str, publisher: str, seq: int) -> float:
@@ -34,9 +55,11 @@ def loss_draw(seed: int, key: str, publisher: str, seq: int) -> float:
 
 class DelayLine:
     """FIFO of items with release times; drops keyed on (``config.seed``, ``key``, publisher, seq),
-    jitter from ``rng`` (default: seeded by ``config.seed``)."""
+    jitter from ``rng`` (default: seeded by ``config.seed``); at most ``capacity`` items (default
+    ``line_capacity(config)``)."""
 
-    def __init__(self, config, rng: np.random.Generator | None = None, *, key: str = ""):
+    def __init__(self, config, rng: np.random.Generator | None = None, *, key: str = "",
+                 capacity: int | None = None):
         self.config = config
         self.delay_ns = int(round(config.delay_ms * 1e6))
         self.jitter_ns = int(round(config.jitter_ms * 1e6))
@@ -47,8 +70,13 @@ class DelayLine:
         self._queue: deque = deque()  # (release_ns, item), release times non-decreasing
         self._jitter_draws: list = []
         self.last_release_ns: int | None = None
+        self.capacity = line_capacity(config) if capacity is None else int(capacity)
+        if self.capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity!r}")
         self.pushed = 0
         self.dropped = 0
+        self.full = 0  # refused: the line held capacity items
+        self.peak = 0  # the most it held
         self.released = 0
 
     def _draw_jitter(self) -> int:
@@ -59,7 +87,8 @@ class DelayLine:
 
     def push(self, recv_ns: int, item, publisher: str = "", seq: int | None = None) -> bool:
         """Queue ``item`` (sample ``seq`` of ``publisher``; default: this line's push count)
-        arrived at ``recv_ns``; ``False`` if the link loses it."""
+        arrived at ``recv_ns``: ``True``; ``False`` if the link loses it; ``None`` if the line is
+        full (the loss is decided first: it is the link's, the same for every line)."""
         if seq is None:
             seq = self.pushed
         self.pushed += 1
@@ -68,6 +97,12 @@ class DelayLine:
             if int.from_bytes(hashlib.blake2b(data, digest_size=8).digest(), "little") < self.loss * 18446744073709551616.0:
                 self.dropped += 1
                 return False
+        n = len(self._queue)
+        if n >= self.capacity:
+            self.full += 1
+            return None
+        if n >= self.peak:
+            self.peak = n + 1
         release = recv_ns + self.delay_ns
         if self.jitter_ns:
             release += self._draw_jitter()
@@ -103,5 +138,5 @@ class DelayLine:
         return len(self._queue)
 
     def counts(self) -> dict:
-        return {"pushed": self.pushed, "dropped": self.dropped, "released": self.released,
-                "pending": len(self._queue)}
+        return {"pushed": self.pushed, "dropped": self.dropped, "full": self.full, "released": self.released,
+                "pending": len(self._queue), "capacity": self.capacity, "peak": self.peak}

@@ -19,6 +19,18 @@ and cost ~0.1 core per 1 kHz process; at normal priority it did not lower the sh
 than 1 ms late (docs/runtime.md). Each pass handles at most the arrivals already in the inbox and
 stops early once an event is due, so a process that falls behind still runs its timers and releases.
 
+The inbox is bounded (``inbox_max``, default ``INBOX_MAX``): it must hold the arrivals of
+``INBOX_HOLD_S`` at the system's nominal total rate, twice over,
+
+    INBOX_MAX = ceil(INBOX_FACTOR * NOMINAL_TOTAL_RATE_HZ * INBOX_HOLD_S) = 2 * 4,280/s * 5 s = 42,800
+
+``INBOX_HOLD_S`` is the recorder's drain allowance (``process.END_ACK_MAX_S``): the one process
+that must keep every sample, and a recorder further behind than that loses the tail of its streams
+at the stop anyway. A sample that finds the inbox full is dropped on the Zenoh thread (never
+blocked there: that would stall the router and, through congestion control BLOCK, the publishers),
+counted as ``INBOX_FULL`` on its stream and logged rate-limited; presence changes are always
+queued. ``counters()["inbox"]`` has the bound, the most it held and what it holds now.
+
 ``now_ns()`` is ``time.time_ns()``: comparable across processes on one host, so ``recv_ns - t_ns``
 is a one-way latency. Control streams go out express at high priority (QoS from ``wire.STREAMS``).
 Each service declares a liveliness token ``ddteleop/<session>/presence/<service>``;
@@ -29,6 +41,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import os
 import queue
 import signal
@@ -39,8 +52,9 @@ import time
 import zenoh
 
 from . import wire
-from .bus import Bus, Publisher, Subscription, Timer
+from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
 from .config import ConfigError
+from .process import END_ACK_MAX_S
 from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
 
@@ -55,6 +69,14 @@ _QOS = {
     "display": (zenoh.Priority.DATA_LOW, zenoh.CongestionControl.DROP),
 }
 _IDLE_WAIT_S = 0.1  # with nothing scheduled, still look at the stop flag this often
+
+# the inbox's bound (module docstring): the paper's streams at their nominal rates, operator (hand
+# and partner force) 2 x 1 kHz, master (state, command) 2 x 1 kHz, slave feedback 240 Hz and links
+# 30 Hz, assist 10 Hz
+NOMINAL_TOTAL_RATE_HZ = 2 * 1000 + 2 * 1000 + 240 + 30 + 10
+INBOX_HOLD_S = END_ACK_MAX_S  # the recorder's drain allowance
+INBOX_FACTOR = 2.0
+INBOX_MAX = math.ceil(INBOX_FACTOR * NOMINAL_TOTAL_RATE_HZ * INBOX_HOLD_S)
 
 
 def set_realtime(priority: int) -> bool:
@@ -133,8 +155,10 @@ class ZenohBus(Bus):
     def __init__(self, session: str = "default", links: dict | None = None, *,
                  zenoh_config: zenoh.Config | None = None, settings: ZenohSettings | None = None,
                  strict: bool = False, spin_us: float = 0.0, switch_interval_s: float | None = 0.0005,
-                 realtime_priority: int | None = None):
+                 realtime_priority: int | None = None, inbox_max: int = INBOX_MAX):
         super().__init__(session, links, strict=strict)
+        if isinstance(inbox_max, bool) or not isinstance(inbox_max, int) or inbox_max < 1:
+            raise ConfigError("inbox_max", f"must be an int >= 1, got {inbox_max!r}")
         self.realtime = set_realtime(realtime_priority) if realtime_priority else False
         if switch_interval_s is not None:
             # a Zenoh thread waiting for the GIL to enqueue a sample would otherwise wait up to
@@ -152,6 +176,10 @@ class ZenohBus(Bus):
             raise ConfigError("spin_us", f"must be >= 0, got {spin_us!r}")
         self.spin_ns = int(spin_us * 1000)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args) for the loop, in arrival order
+        self.inbox_max = inbox_max
+        self._inbox_peak = 0
+        self._inbox_dropped: dict[str, int] = {}  # stream -> samples refused by the full inbox
+        self._inbox_drop_lock = threading.Lock()  # several Zenoh threads may drop at once
         self._doorbell = Doorbell()
         # held by the owner's thread except while run() waits: whoever holds it may run bus code
         self._loop_lock = threading.Lock()
@@ -189,14 +217,15 @@ class ZenohBus(Bus):
         clock = time.time_ns
 
         def on_sample(sample, _stream=stream, _subs=subs):  # a Zenoh thread
-            dispatch(receive, (_stream, _subs, sample.payload.to_bytes(), clock()))
+            dispatch(receive, (_stream, _subs, sample.payload.to_bytes(), clock()), _stream)
 
         self._zsubs[stream] = self.zenoh.declare_subscriber(sub.key, on_sample)
 
-    def _dispatch(self, fn, args) -> None:
+    def _dispatch(self, fn, args, stream: str | None = None) -> None:
         """From any thread: run ``fn(*args)`` now if the loop is waiting and nothing older is
-        queued, else queue it for the loop. Never blocks, so a Zenoh thread is never held up by a
-        busy loop, and ``close()`` cannot deadlock on a callback in flight."""
+        queued, else queue it for the loop, or drop it if it is a sample of ``stream`` and the
+        inbox holds ``inbox_max``. Never blocks, so a Zenoh thread is never held up by a busy
+        loop, and ``close()`` cannot deadlock on a callback in flight."""
         lock = self._loop_lock
         if not self._stopped and self._inbox.empty() and lock.acquire(blocking=False):
             try:
@@ -216,8 +245,22 @@ class ZenohBus(Bus):
                     return
             finally:
                 lock.release()
-        self._inbox.put((fn, args))
+        inbox = self._inbox
+        n = inbox.qsize()
+        if stream is not None and n >= self.inbox_max:
+            self._inbox_full(stream)
+            return
+        inbox.put((fn, args))
+        if n >= self._inbox_peak:  # racy between Zenoh threads: off by their number at most
+            self._inbox_peak = n + 1
         self._doorbell.ring()
+
+    def _inbox_full(self, stream: str) -> None:
+        with self._inbox_drop_lock:
+            self._inbox_dropped[stream] = self._inbox_dropped.get(stream, 0) + 1
+            self._rlog(("drop", stream, INBOX_FULL), logging.WARNING,
+                       "dropped a sample on %s (%s): the inbox holds %d (its bound), the loop is behind",
+                       stream, INBOX_FULL, self.inbox_max)
 
     def _start_timer(self, timer: Timer) -> None:
         if self._started:
@@ -228,11 +271,15 @@ class ZenohBus(Bus):
     def inject(self, stream: str, payload: bytes) -> None:
         """Hand raw bytes to ``stream``'s subscribers as if they came from the network (thread-safe;
         from a callback, the sample waits for the loop: callbacks never nest)."""
-        self._dispatch(self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns()))
+        self._dispatch(self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns()), stream)
 
     def counters(self) -> dict:
         out = super().counters()
         out["dispatch"] = {"on_arrival": self._dispatched[0], "by_loop": self._dispatched[1]}
+        with self._inbox_drop_lock:
+            for stream, n in self._inbox_dropped.items():
+                out["dropped"].setdefault(stream, {})[INBOX_FULL] = n
+        out["inbox"] = {"max": self.inbox_max, "peak": self._inbox_peak, "pending": self._inbox.qsize()}
         return out
 
     # ------------------------------------------------------------------ presence
