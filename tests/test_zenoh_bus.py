@@ -256,20 +256,24 @@ def test_a_message_over_zenohs_limit_is_dropped_before_python_and_the_link_stays
     assert c["dropped"] == {} and c["received"]["master/command"] == 1  # the 1 MiB one never came in
 
 
-def test_a_full_inbox_drops_samples_counted_as_inbox_full_and_never_a_presence_change(router, buses, request):
-    """The inbox's bound (``inbox_max``; ``INBOX_MAX`` by default): a bus whose loop is not running
-    (the test holds it) queues the first 50 of 200 valid samples from another session, drops the
-    other 150 on the Zenoh thread as inbox_full, and still queues a presence change; once its loop
-    runs, it delivers those 50 in order and the presence change."""
+def test_a_full_inbox_drops_a_streams_samples_as_inbox_full_and_keeps_the_others(router, buses, request):
+    """The inbox's bound, per stream (``inbox_max``; ``INBOX_MAX`` by default): a bus whose loop is
+    not running (the test holds it) queues the first 50 of 200 valid master/command samples from
+    another session and drops the other 150 on the Zenoh thread as inbox_full; a sample of another
+    stream and a presence change are still queued (a flood on one key does not shut out the others).
+    Once its loop runs, it delivers those 50 in order, the other sample and the presence change."""
     session = session_name(request)
     bus = buses(session, router, inbox_max=50)
-    got, seen = [], []
+    got, trial, seen = [], [], []
     bus.subscribe("master/command", got.append)
+    bus.subscribe("launcher/trial", trial.append)
     bus.watch_presence(lambda service, alive: seen.append((service, alive)))
     raw = zenoh.open(zenoh_config(mode="client", connect=[router]))
     try:
-        zpub = raw.declare_publisher(wire.key(session, "master/command"), congestion_control=zenoh.CongestionControl.BLOCK)
-        time.sleep(0.3)  # let the router learn about the subscriber
+        block = zenoh.CongestionControl.BLOCK
+        zpub = raw.declare_publisher(wire.key(session, "master/command"), congestion_control=block)
+        tpub = raw.declare_publisher(wire.key(session, "launcher/trial"), congestion_control=block)
+        time.sleep(0.3)  # let the router learn about the subscribers
         for seq in range(200):
             zpub.put(wire.encode("master/command", {"publisher": "foreign", "seq": seq, "t_ns": time.time_ns()},
                                  {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0}))
@@ -277,16 +281,18 @@ def test_a_full_inbox_drops_samples_counted_as_inbox_full_and_never_a_presence_c
         def dropped():
             return bus.counters()["dropped"].get("master/command", {}).get("inbox_full", 0)
         assert _eventually(lambda: dropped() == 150, 20.0, 0.05), bus.counters()
+        tpub.put(wire.encode("launcher/trial", {"publisher": "foreign", "seq": 0, "t_ns": time.time_ns()},
+                             wire.example("launcher/trial")))
         token = raw.liveliness().declare_token(wire.presence_key(session, "stranger"))
-        assert _eventually(lambda: bus.counters()["inbox"]["pending"] == 51, 20.0, 0.05), bus.counters()
-        _run_until(bus, lambda: ("stranger", True) in seen, 10.0)
+        assert _eventually(lambda: bus.counters()["inbox"]["pending"] == 52, 20.0, 0.05), bus.counters()
+        _run_until(bus, lambda: ("stranger", True) in seen and trial, 10.0)
         token.undeclare()
     finally:
         raw.close()
-    assert [s.seq for s in got] == list(range(50))
+    assert [s.seq for s in got] == list(range(50)) and len(trial) == 1
     c = bus.counters()
     assert c["dropped"] == {"master/command": {"inbox_full": 150}} and c["received"]["master/command"] == 50
-    assert c["inbox"]["max"] == 50 and c["inbox"]["peak"] == 51  # the 50 samples and the presence change
+    assert c["inbox"]["max_per_stream"] == 50 and c["inbox"]["peak"] == {"master/command": 50, "launcher/trial": 1}
 
 
 @pytest.fixture(scope="module")

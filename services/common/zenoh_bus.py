@@ -19,22 +19,19 @@ and cost ~0.1 core per 1 kHz process; at normal priority it did not lower the sh
 than 1 ms late (docs/runtime.md). Each pass handles at most the arrivals already in the inbox and
 stops early once an event is due, so a process that falls behind still runs its timers and releases.
 
-The inbox is bounded (``inbox_max``, default ``INBOX_MAX``): it must hold the arrivals of
-``INBOX_HOLD_S`` at the system's nominal total rate, twice over,
+The inbox is bounded per stream (``inbox_max``, default ``INBOX_MAX``): a stream may have there
+the arrivals of ``INBOX_HOLD_S`` at the fastest stream's nominal rate, twice over,
 
-    INBOX_MAX = ceil(INBOX_FACTOR * NOMINAL_TOTAL_RATE_HZ * INBOX_HOLD_S) = 2 * 4,280/s * 5 s = 42,800
+    INBOX_MAX = ceil(INBOX_FACTOR * delay.STREAM_RATE_HZ * INBOX_HOLD_S) = 2 * 1 kHz * 5 s = 10,000
 
-``INBOX_HOLD_S`` is the recorder's drain allowance (``process.END_ACK_MAX_S``): the one process
-that must keep every sample, and a recorder further behind than that loses the tail of its streams
-at the stop anyway. A sample that finds the inbox full is dropped on the Zenoh thread (never
-blocked there: that would stall the router and, through congestion control BLOCK, the publishers),
-counted as ``INBOX_FULL`` on its stream and logged rate-limited; presence changes are always
-queued. ``counters()["inbox"]`` has the bound, the most it held and what it holds now.
-
-``now_ns()`` is ``time.time_ns()``: comparable across processes on one host, so ``recv_ns - t_ns``
-is a one-way latency. Control streams go out express at high priority (QoS from ``wire.STREAMS``).
-Each service declares a liveliness token ``ddteleop/<session>/presence/<service>``;
-``wait_for_presence`` is how the launcher knows everyone is up. ``run_router`` is ``ddteleop router``.
+``INBOX_HOLD_S`` is the recorder's drain allowance (``process.END_ACK_MAX_S``): the recorder is the
+one process that must keep every sample, and one further behind than that loses the tail of its
+streams at the stop anyway. Per stream, so a flood on one key fills that key's share alone: the
+trial's other streams, its stop and its end markers still come through. A sample that finds its
+stream's share full is dropped on the Zenoh thread (never blocked there: that would hold up the
+router and, through congestion control BLOCK, the publishers), counted as ``INBOX_FULL`` on its
+stream and logged rate-limited; presence changes are always queued. ``counters()["inbox"]`` has
+the bound, the most each stream held and what the inbox holds now.
 """
 
 from __future__ import annotations
@@ -54,6 +51,7 @@ import zenoh
 from . import wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
 from .config import ConfigError
+from .delay import STREAM_RATE_HZ
 from .process import END_ACK_MAX_S
 from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
@@ -70,13 +68,10 @@ _QOS = {
 }
 _IDLE_WAIT_S = 0.1  # with nothing scheduled, still look at the stop flag this often
 
-# the inbox's bound (module docstring): the paper's streams at their nominal rates, operator (hand
-# and partner force) 2 x 1 kHz, master (state, command) 2 x 1 kHz, slave feedback 240 Hz and links
-# 30 Hz, assist 10 Hz
-NOMINAL_TOTAL_RATE_HZ = 2 * 1000 + 2 * 1000 + 240 + 30 + 10
+# the inbox's bound per stream (module docstring)
 INBOX_HOLD_S = END_ACK_MAX_S  # the recorder's drain allowance
 INBOX_FACTOR = 2.0
-INBOX_MAX = math.ceil(INBOX_FACTOR * NOMINAL_TOTAL_RATE_HZ * INBOX_HOLD_S)
+INBOX_MAX = math.ceil(INBOX_FACTOR * STREAM_RATE_HZ * INBOX_HOLD_S)
 
 
 def set_realtime(priority: int) -> bool:
@@ -175,11 +170,13 @@ class ZenohBus(Bus):
         if not spin_us >= 0:  # NaN too
             raise ConfigError("spin_us", f"must be >= 0, got {spin_us!r}")
         self.spin_ns = int(spin_us * 1000)
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args) for the loop, in arrival order
-        self.inbox_max = inbox_max
-        self._inbox_peak = 0
-        self._inbox_dropped: dict[str, int] = {}  # stream -> samples refused by the full inbox
-        self._inbox_drop_lock = threading.Lock()  # several Zenoh threads may drop at once
+        # (fn, args, stream) for the loop, in arrival order; stream None: never dropped (presence)
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.inbox_max = inbox_max  # per stream
+        self._inbox_held: dict[str, int] = {}  # stream -> its samples in the inbox now
+        self._inbox_peak: dict[str, int] = {}
+        self._inbox_dropped: dict[str, int] = {}  # stream -> samples refused: its share was full
+        self._inbox_lock = threading.Lock()  # the three above: Zenoh threads and the loop
         self._doorbell = Doorbell()
         # held by the owner's thread except while run() waits: whoever holds it may run bus code
         self._loop_lock = threading.Lock()
@@ -224,8 +221,8 @@ class ZenohBus(Bus):
     def _dispatch(self, fn, args, stream: str | None = None) -> None:
         """From any thread: run ``fn(*args)`` now if the loop is waiting and nothing older is
         queued, else queue it for the loop, or drop it if it is a sample of ``stream`` and the
-        inbox holds ``inbox_max``. Never blocks, so a Zenoh thread is never held up by a busy
-        loop, and ``close()`` cannot deadlock on a callback in flight."""
+        inbox holds ``inbox_max`` of that stream's. Never blocks, so a Zenoh thread is never held
+        up by a busy loop, and ``close()`` cannot deadlock on a callback in flight."""
         lock = self._loop_lock
         if not self._stopped and self._inbox.empty() and lock.acquire(blocking=False):
             try:
@@ -245,22 +242,20 @@ class ZenohBus(Bus):
                     return
             finally:
                 lock.release()
-        inbox = self._inbox
-        n = inbox.qsize()
-        if stream is not None and n >= self.inbox_max:
-            self._inbox_full(stream)
-            return
-        inbox.put((fn, args))
-        if n >= self._inbox_peak:  # racy between Zenoh threads: off by their number at most
-            self._inbox_peak = n + 1
+        if stream is not None:
+            with self._inbox_lock:
+                held = self._inbox_held.get(stream, 0)
+                if held >= self.inbox_max:
+                    self._inbox_dropped[stream] = self._inbox_dropped.get(stream, 0) + 1
+                    self._rlog(("drop", stream, INBOX_FULL), logging.WARNING,
+                               "dropped a sample on %s (%s): the inbox holds %d of it (its bound), the loop is behind",
+                               stream, INBOX_FULL, held)
+                    return
+                self._inbox_held[stream] = held + 1
+                if held >= self._inbox_peak.get(stream, 0):
+                    self._inbox_peak[stream] = held + 1
+        self._inbox.put((fn, args, stream))
         self._doorbell.ring()
-
-    def _inbox_full(self, stream: str) -> None:
-        with self._inbox_drop_lock:
-            self._inbox_dropped[stream] = self._inbox_dropped.get(stream, 0) + 1
-            self._rlog(("drop", stream, INBOX_FULL), logging.WARNING,
-                       "dropped a sample on %s (%s): the inbox holds %d (its bound), the loop is behind",
-                       stream, INBOX_FULL, self.inbox_max)
 
     def _start_timer(self, timer: Timer) -> None:
         if self._started:
@@ -276,10 +271,11 @@ class ZenohBus(Bus):
     def counters(self) -> dict:
         out = super().counters()
         out["dispatch"] = {"on_arrival": self._dispatched[0], "by_loop": self._dispatched[1]}
-        with self._inbox_drop_lock:
+        with self._inbox_lock:
             for stream, n in self._inbox_dropped.items():
                 out["dropped"].setdefault(stream, {})[INBOX_FULL] = n
-        out["inbox"] = {"max": self.inbox_max, "peak": self._inbox_peak, "pending": self._inbox.qsize()}
+            out["inbox"] = {"max_per_stream": self.inbox_max, "peak": dict(self._inbox_peak),
+                            "pending": self._inbox.qsize()}
         return out
 
     # ------------------------------------------------------------------ presence
@@ -399,6 +395,7 @@ class ZenohBus(Bus):
 
     def _loop(self, until_ns) -> None:
         inbox, events, doorbell, lock = self._inbox, self._events, self._doorbell, self._loop_lock
+        held, held_lock = self._inbox_held, self._inbox_lock
         clock = time.time_ns
         pop = heapq.heappop
         spin_ns = self.spin_ns
@@ -414,9 +411,12 @@ class ZenohBus(Bus):
             # (an inbox that never empties) still runs its timers and link releases near their time
             for _ in range(inbox.qsize()):
                 try:
-                    fn, args = inbox.get_nowait()
+                    fn, args, stream = inbox.get_nowait()
                 except queue.Empty:
                     break
+                if stream is not None:
+                    with held_lock:
+                        held[stream] -= 1
                 dispatched[1] += 1
                 fn(*args)
                 if self._stopped or (events and events[0][0] <= clock()):
