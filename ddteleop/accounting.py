@@ -13,8 +13,8 @@ received of it (``RecorderNode.stream_stats``):
   kind Zenoh is told to drop under congestion (``wire.StreamSpec.priority``);
 - ``inbox_full``: samples the recorder's own bus dropped because its inbox was at its bound
   (``services/common/zenoh_bus.py`` ``INBOX_MAX``), up to what the other terms leave unexplained:
-  the count is per stream and also holds a stranger's samples, so it explains at most the gaps
-  (a recorder that full is more than its drain allowance behind);
+  the count is per stream and also holds a stranger's samples, so it explains at most the gaps.
+  Explained, but not recorded: on a stream other than ``display`` ones it fails the trial too;
 - ``unexplained``: the rest (a gap in a lossless stream, a tail the recorder never received, a
   duplicate), which must be 0: ``failure()`` says so and the conductor fails the trial.
 
@@ -94,8 +94,18 @@ def accounting(node_summaries: dict, conductor_counters: dict | None = None, rec
 
 
 def failure(acc: dict) -> str | None:
-    """A failure message when samples are unaccounted for, else None."""
-    if not acc.get("checked") or not acc.get("unexplained"):
+    """A failure message when samples are unaccounted for, or when the recorder's full inbox
+    dropped samples of a stream that may lose none (explained, but the recording lacks them), else
+    None."""
+    if not acc.get("checked"):
         return None
-    bad = ", ".join(f"{s} {r['unexplained']:+d}" for s, r in acc["streams"].items() if r["unexplained"])
-    return f"samples unaccounted for (sent - recorded - before the recorder - dropped): {bad}"
+    why = []
+    if acc.get("unexplained"):
+        bad = ", ".join(f"{s} {r['unexplained']:+d}" for s, r in acc["streams"].items() if r["unexplained"])
+        why.append(f"samples unaccounted for (sent - recorded - before the recorder - dropped): {bad}")
+    full = ", ".join(f"{s} {r['inbox_full']}" for s, r in acc["streams"].items()
+                     if r.get("inbox_full") and wire.STREAMS[s].priority != "display")
+    if full:
+        why.append(f"samples not recorded, dropped by the recorder's full inbox (a flood on its keys, or a "
+                   f"recorder far behind): {full}")
+    return "; ".join(why) or None

@@ -59,13 +59,16 @@ def test_a_gap_a_lost_tail_a_duplicate_or_a_silent_stream_is_unexplained():
 def test_the_recorders_full_inbox_explains_its_gaps_and_no_more_and_other_drops_are_listed():
     """The recorder's bus dropped samples as inbox_full (its inbox at its bound): they explain the
     stream's gaps, up to their number, never more (a stranger's drops on the same key are in the
-    count too); every other service's drops are listed by service and reason, outside the sum."""
+    count too), and still fail the trial (the recording lacks them); every other service's drops
+    are listed by service and reason, outside the sum."""
     s = summaries(received=990, within=10)
     s["recorder"]["node"]["bus_dropped"] = {"master/state": {"inbox_full": 10}, "master/command": {"inbox_full": 50}}
     s["slave"]["bus"]["dropped"] = {"master/command": {"second_publisher": 50000, "link_full": 3}}
     acc = accounting(s)
-    assert acc["unexplained"] == 0 and failure(acc) is None
+    assert acc["unexplained"] == 0
     assert acc["streams"]["master/state"]["inbox_full"] == 10
+    assert failure(acc) == ("samples not recorded, dropped by the recorder's full inbox (a flood on its keys, "
+                            "or a recorder far behind): master/state 10")
     # a stranger's 50 dropped, none of the master's missing: nothing to explain, nothing made up
     assert acc["streams"]["master/command"]["inbox_full"] == 0
     assert acc["streams"]["master/command"]["dropped_by"] == {"slave": {"second_publisher": 50000, "link_full": 3}}
