@@ -112,7 +112,7 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
     ``links``/``session`` given explicitly (from the trial configuration) win over the flags.
     Returns 0 on a clean stop (trial stop, SIGINT, SIGTERM); errors in setup propagate.
     """
-    from .zenoh_bus import ZenohBus
+    from .zenoh_bus import INBOX_HOLD_S, ZenohBus, inbox_bound
 
     level = getattr(args, "log_level", None)
     if level:
@@ -133,6 +133,7 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
         spin = getattr(args, "spin_us", None)
         bus = ZenohBus(session, links, settings=settings_from_args(args, identity=node.name),
                        realtime_priority=getattr(args, "realtime_priority", None),
+                       inbox_max=inbox_bound(getattr(node, "inbox_hold_s", INBOX_HOLD_S)),
                        **({"spin_us": spin} if spin is not None else {}))
         holder.append(bus)
         if early:

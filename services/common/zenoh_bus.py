@@ -19,19 +19,24 @@ and cost ~0.1 core per 1 kHz process; at normal priority it did not lower the sh
 than 1 ms late (docs/runtime.md). Each pass handles at most the arrivals already in the inbox and
 stops early once an event is due, so a process that falls behind still runs its timers and releases.
 
-The inbox is bounded per stream (``inbox_max``, default ``INBOX_MAX``): a stream may have there
-the arrivals of ``INBOX_HOLD_S`` at the fastest stream's nominal rate, twice over,
+The inbox is bounded per stream (``inbox_max``; ``inbox_bound(hold_s)``): a stream may have there
+the arrivals of ``hold_s`` at the fastest stream's nominal rate, twice over,
 
-    INBOX_MAX = ceil(INBOX_FACTOR * delay.STREAM_RATE_HZ * INBOX_HOLD_S) = 2 * 1 kHz * 5 s = 10,000
+    inbox_max = ceil(INBOX_FACTOR * delay.STREAM_RATE_HZ * hold_s)
 
-``INBOX_HOLD_S`` is the recorder's drain allowance (``process.END_ACK_MAX_S``): the recorder is the
-one process that must keep every sample, and one further behind than that loses the tail of its
-streams at the stop anyway. Per stream, so a flood on one key fills that key's share alone: the
-trial's other streams, its stop and its end markers still come through. A sample that finds its
-stream's share full is dropped on the Zenoh thread (never blocked there: that would hold up the
-router and, through congestion control BLOCK, the publishers), counted as ``INBOX_FULL`` on its
-stream and logged rate-limited; presence changes are always queued. ``counters()["inbox"]`` has
-the bound, the most each stream held and what the inbox holds now.
+A service holds ``INBOX_HOLD_S`` = 5 s (``INBOX_MAX`` = 10,000 per stream): a service that far
+behind its input is failing anyway (the slave holds the arm after 20 ms without a fresh command).
+The recorder, the one process that must keep every sample, holds 60 s (``RecorderNode.inbox_hold_s``,
+120,000 per stream; ``process.run_node_process`` takes a node's ``inbox_hold_s``): it falls
+seconds behind on a loaded host and catches up (8-15 s behind seen at nice 19 on this 2-core host,
+where a 10 s bound dropped samples of a trial without any flood), and a recorder further behind
+than a minute cannot drain it within its allowance at the stop anyway. Per stream, so a flood on
+one key fills that key's share alone: the trial's other streams, its stop and its end markers still
+come through. A sample that finds its stream's share full is dropped on the Zenoh thread (never
+blocked there: that would hold up the router and, through congestion control BLOCK, the
+publishers), counted as ``INBOX_FULL`` on its stream and logged rate-limited; presence changes are
+always queued. ``counters()["inbox"]`` has the bound, the most each stream held and what the inbox
+holds now.
 """
 
 from __future__ import annotations
@@ -52,7 +57,6 @@ from . import wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
 from .config import ConfigError
 from .delay import STREAM_RATE_HZ
-from .process import END_ACK_MAX_S
 from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
 
@@ -69,9 +73,16 @@ _QOS = {
 _IDLE_WAIT_S = 0.1  # with nothing scheduled, still look at the stop flag this often
 
 # the inbox's bound per stream (module docstring)
-INBOX_HOLD_S = END_ACK_MAX_S  # the recorder's drain allowance
 INBOX_FACTOR = 2.0
-INBOX_MAX = math.ceil(INBOX_FACTOR * STREAM_RATE_HZ * INBOX_HOLD_S)
+INBOX_HOLD_S = 5.0  # a service's (the recorder's own: services/recorder/node.py)
+
+
+def inbox_bound(hold_s: float) -> int:
+    """Samples of one stream the inbox may hold: ``hold_s`` at the fastest stream's rate, twice over."""
+    return math.ceil(INBOX_FACTOR * STREAM_RATE_HZ * hold_s)
+
+
+INBOX_MAX = inbox_bound(INBOX_HOLD_S)
 
 
 def set_realtime(priority: int) -> bool:

@@ -144,6 +144,9 @@ class _Gaps:
 
 class RecorderNode(Node):
     name = "recorder"
+    # the backlog its Zenoh inbox may hold, per stream, in seconds at 1 kHz (services/common/zenoh_bus.py
+    # inbox_bound): it must keep every sample however far behind a loaded host puts it
+    inbox_hold_s = 60.0
 
     def __init__(self, config: RecorderConfig, session: str, task=None, links: dict | None = None,
                  scene=None, trial_info: dict | None = None, name: str | None = None):
