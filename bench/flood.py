@@ -158,7 +158,7 @@ class RssSampler:
 
 # ---------------------------------------------------------------------- one trial
 def trial(out: Path, *, flooded: bool, duration_s: float, flood_at_s: float, flood_s: float, rate_hz: float,
-          delay_ms: float, condition: str, realtime_priority: int) -> dict:
+          delay_ms: float, condition: str, realtime_priority: int, recorder: bool = True) -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     session = f"flood{os.getpid()}x{'f' if flooded else 'b'}"
@@ -170,7 +170,8 @@ def trial(out: Path, *, flooded: bool, duration_s: float, flood_at_s: float, flo
         launcher = subprocess.Popen(
             [sys.executable, "-m", "ddteleop.cli", "launch", "--out", str(out), "--router", endpoint,
              "--session", session, "--condition", condition, "--duration", str(duration_s),
-             "--delay-ms", str(delay_ms), "--presence-timeout", "180", "--realtime-priority", str(realtime_priority)],
+             "--delay-ms", str(delay_ms), "--presence-timeout", "180", "--realtime-priority", str(realtime_priority),
+             *([] if recorder else ["--no-recorder"])],
             cwd=ROOT, stdout=open(out / "launch.out", "w"), stderr=err)
         procs.append(launcher)
         wait_port(port, launcher, 60.0, what="the launcher's router")
@@ -185,7 +186,7 @@ def trial(out: Path, *, flooded: bool, duration_s: float, flood_at_s: float, flo
             if launcher.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"the trial did not start:\n{(out / 'launch.err').read_text()}")
             time.sleep(0.05)
-        pids = {n: int((out / "logs" / f"{n}.pid").read_text()) for n in WATCHED}
+        pids = {n: int((out / "logs" / f"{n}.pid").read_text()) for n in WATCHED if recorder or n != "recorder"}
         sampler = RssSampler(pids)
         t_present = time.time()
         if stranger is not None and stranger.stdout.readline().strip() != "ready":
@@ -223,7 +224,7 @@ def trial(out: Path, *, flooded: bool, duration_s: float, flood_at_s: float, flo
         "slave_late_share": physics["late_over_1ms"] / physics["ticks"] if physics["ticks"] else None,
         "slave_ticks": physics["ticks"], "slave_max_late_ms": physics["max_late_ns"] / 1e6,
         "master_late_share": m["loop"].get("late_share"),
-        "rss": {name: sampler.growth_mb(name, *window) for name in WATCHED},
+        "rss": {name: sampler.growth_mb(name, *window) for name in sampler.pids},
         "slave": {
             "second_publisher": sbus["dropped"].get("master/command", {}).get("second_publisher", 0),
             "dropped": sbus["dropped"],
@@ -269,7 +270,8 @@ def run(args) -> dict:
     pair is reported, and the median of the differences)."""
     out = Path(args.out or f"runs/flood-{time.strftime('%Y%m%d-%H%M%S')}")
     kw = dict(duration_s=args.duration, flood_at_s=args.flood_at, flood_s=args.flood_s, rate_hz=args.rate_hz,
-              delay_ms=args.delay_ms, condition=args.condition, realtime_priority=args.realtime_priority)
+              delay_ms=args.delay_ms, condition=args.condition, realtime_priority=args.realtime_priority,
+              recorder=not args.no_recorder)
     rounds = [pair(out / f"round{i}", kw) for i in range(args.rounds)]
     lates = sorted(r["slave_late_share_difference"] for r in rounds if r["slave_late_share_difference"] is not None)
     growths = sorted(r["slave_rss_growth_MB"] for r in rounds if r["slave_rss_growth_MB"] is not None)
@@ -304,15 +306,15 @@ def report_pair(r: dict) -> str:
         f"{f['slave_late_share']:.5f}, difference {r['slave_late_share_difference']:+.5f} (target <= {LATE_SHARE_TARGET})",
         f"slave RSS growth over the flood's window: baseline {b['rss']['slave']['growth_MB']} MB, flood "
         f"{f['rss']['slave']['growth_MB']} MB (at start {f['rss']['slave']['at_start_MB']} MB; target < {RSS_GROWTH_TARGET_MB:g} MB); "
-        f"recorder: baseline {b['rss']['recorder']['growth_MB']} MB, flood {f['rss']['recorder']['growth_MB']} MB",
+        f"recorder: baseline {b['rss'].get('recorder', {}).get('growth_MB')} MB, flood {f['rss'].get('recorder', {}).get('growth_MB')} MB",
         f"slave: {f['slave']['second_publisher']} second_publisher drops; {f['slave']['commands_received']} commands to the node "
         f"of the master's {f['slave']['master_sent']}; inbox peak {f['slave']['inbox']['peak']} of {f['slave']['inbox']['max_per_stream']} per stream; "
         f"command line peak {f['slave']['command_line']['peak']} of {f['slave']['command_line']['capacity']}; "
         f"publishers heard {f['slave']['publishers']}; holds {b['slave']['hold_events']} / {f['slave']['hold_events']}, "
         f"command releases > 1 ms late {b['slave']['delivered_late_over_1ms']} / {f['slave']['delivered_late_over_1ms']} "
         f"(baseline / flood)",
-        f"recorder: inbox peak {f['recorder']['inbox']['peak'].get('master/command')} master/command of "
-        f"{f['recorder']['inbox']['max_per_stream']}, dropped "
+        f"recorder: inbox peak {(f['recorder']['inbox'] or {}).get('peak', {}).get('master/command')} master/command of "
+        f"{(f['recorder']['inbox'] or {}).get('max_per_stream')}, dropped "
         f"{f['recorder']['dropped']}, {f['recorder']['stranger_recorded']} of the stranger's samples recorded, drain "
         f"{f['recorder']['drain_end']} (baseline {b['recorder']['drain_end']}); accounting unexplained: baseline "
         f"{b['accounting_unexplained']}, flood {f['accounting_unexplained']}",
@@ -333,6 +335,7 @@ def main(argv=None) -> int:
     p.add_argument("--condition", default="Tk", choices=("nP", "Tk", "In", "Ha", "Na"))
     p.add_argument("--realtime-priority", type=int, default=10, metavar="N", help="the services' (0: normal priority)")
     p.add_argument("--rounds", type=int, default=3, help="baseline and flood pairs")
+    p.add_argument("--no-recorder", action="store_true", help="trials without the recorder (what the slave's own share of the flood costs)")
     p.add_argument("--out", help="results directory (default runs/flood-<time>)")
     p.add_argument("--json", help="write the figures here")
     p.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")

@@ -211,16 +211,17 @@ def test_a_silent_master_is_held_within_20_ms_beyond_the_jitter_then_resumed(rig
     assert steady["stale_events"] == 0 and steady["stale_steps"] == 0
 
 
-def test_a_strangers_10khz_commands_never_move_the_tip(rig_factory):
+@pytest.mark.parametrize("first", [False, True], ids=["after the master", "before the master"])
+def test_a_strangers_10khz_commands_never_move_the_tip(rig_factory, first):
     """A second publisher on master/command (a stranger, 10 kHz of valid commands 10 cm off the path
-    for 1 s, starting after the master): the slave follows the master alone, bit for bit as without
-    it; every one of the stranger's samples is dropped as second_publisher before the command link,
-    so the link's line never holds more than the master's 40 ms."""
+    for 1 s, after the master started or before it): the slave follows the master alone, bit for bit
+    as without it; every one of the stranger's samples is dropped as second_publisher before the
+    command link, so the link's line never holds more than the master's 40 ms."""
     def run(flood):
-        rig = rig_factory()
+        rig = rig_factory(start_s=1.2 if first else 0.0)
         if flood:
             pub = rig.bus.publisher("stranger", "master/command")
-            start_ns, stop_ns = int(0.5e9), int(1.5e9)
+            start_ns, stop_ns = int(0.1e9 if first else 0.5e9), int(1.1e9 if first else 1.5e9)
 
             def tick(now_ns):
                 if start_ns <= now_ns < stop_ns:
@@ -235,6 +236,6 @@ def test_a_strangers_10khz_commands_never_move_the_tip(rig_factory):
     assert {s.fields["command_seq"] for s in flooded.feedback} == {s.fields["command_seq"] for s in quiet.feedback}
     c = flooded.bus.counters()
     assert c["dropped"] == {"master/command": {"second_publisher": 10000}}
-    assert c["publishers"]["master/command"] == ["master", "stranger"]
+    assert c["publishers"]["master/command"] == (["stranger", "master"] if first else ["master", "stranger"])
     assert c["link_bound"]["command"]["peak"] <= DELAY_MS + 2
     assert flooded.node.summary()["commands_received"] == quiet.node.summary()["commands_received"]

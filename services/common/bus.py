@@ -161,7 +161,7 @@ class ValuePublisher(Publisher):
 
 
 class Subscription:
-    """``sole``: deliver only the first publisher heard (``driver``); samples of any other are dropped."""
+    """``sole``: deliver only the samples of ``driver`` (given, or the first publisher heard)."""
 
     __slots__ = ("stream", "key", "callback", "link", "line", "received", "delivered", "handle", "sole", "driver")
 
@@ -289,12 +289,14 @@ class Bus(ABC):
         self._publishers.append(pub)
         return pub
 
-    def subscribe(self, stream: str, callback, *, link: str | None = None, sole_publisher: bool = False) -> Subscription:
+    def subscribe(self, stream: str, callback, *, link: str | None = None,
+                  sole_publisher: bool | str = False) -> Subscription:
         """``callback(sample)`` for every valid sample of ``stream``, through link ``link`` if given.
 
-        ``sole_publisher``: only the samples of the first publisher this subscription hears (what
-        drives a robot follows one master); any other's are dropped as ``SECOND_PUBLISHER`` before
-        the link, counted and logged. A restart of that publisher (seq 0 again) is still it."""
+        ``sole_publisher``: only the samples of one publisher (what drives a robot follows one
+        master): the one named, or with ``True`` the first this subscription hears; any other's are
+        dropped as ``SECOND_PUBLISHER`` before the link, counted and logged. A restart of that
+        publisher (seq 0 again) is still it."""
         key = wire.key(self.session, stream)
         line = None
         if link is not None:
@@ -306,6 +308,8 @@ class Bus(ABC):
             rng = np.random.default_rng([self.links[link].seed, zlib.crc32(link.encode()), index])
             line = DelayLine(self.links[link], rng, key=f"{link}/{stream}")
         sub = Subscription(stream, key, callback, link, line, bool(sole_publisher))
+        if isinstance(sole_publisher, str):
+            sub.driver = wire.check_name("sole_publisher", sole_publisher)
         self._subs.setdefault(stream, []).append(sub)
         self._all_subs.append(sub)
         self._declare_subscription(sub)

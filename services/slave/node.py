@@ -1,7 +1,7 @@
 """The slave service: steps the PyBullet arm at the physics rate, following the delayed master command.
 
-Subscribes ``master/command`` through the ``command`` link, from one publisher only (the first it
-hears; ``Bus.subscribe(sole_publisher=True)``); every physics step (a bus timer) it
+Subscribes ``master/command`` through the ``command`` link, from the publisher ``master`` only
+(``Bus.subscribe(sole_publisher=...)``: a stranger's commands are dropped); every physics step (a bus timer) it
 applies the newest command that has arrived and publishes ``slave/feedback``; ``slave/links`` at
 ``links_rate_hz`` for the 3D view. The safe fallbacks, in order:
 
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+from services.common import wire
 from services.common.node import Node
 from services.common.passivity import ChannelPort, PassivityConfig, limit_displacement
 from services.common.task import Task
@@ -65,9 +66,11 @@ class SlaveNode(Node):
         self._timeout_ns = int(round((self.config.command_timeout_s + jitter_ms / 1e3) * 1e9))
         self.feedback_pub = bus.publisher(self.name, "slave/feedback", express=True)
         self.links_pub = bus.publisher(self.name, "slave/links")
-        # one master drives the arm: the first publisher heard; another's commands (a stranger, a
-        # second master) are dropped by the bus before the link, counted as second_publisher
-        bus.subscribe("master/command", self._on_command, link="command", sole_publisher=True)
+        # one master drives the arm, the stream's own publisher (by name: a stranger that speaks
+        # first must not take it over); another's commands are dropped by the bus before the link,
+        # counted as second_publisher
+        bus.subscribe("master/command", self._on_command, link="command",
+                      sole_publisher=wire.STREAMS["master/command"].publisher)
         bus.timer(self.config.dt_s, self._step, name="slave.physics")
         if self.config.links_rate_hz > 0:  # 0: nobody draws the arm (a study without a recorder)
             bus.timer(1.0 / self.config.links_rate_hz, self._publish_links, name="slave.links")
