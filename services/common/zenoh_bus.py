@@ -37,6 +37,11 @@ blocked there: that would hold up the router and, through congestion control BLO
 publishers), counted as ``INBOX_FULL`` on its stream and logged rate-limited; presence changes are
 always queued. ``counters()["inbox"]`` has the bound, the most each stream held and what the inbox
 holds now.
+
+``now_ns()`` is ``time.time_ns()``: comparable across processes on one host, so ``recv_ns - t_ns``
+is a one-way latency. Control streams go out express at high priority (QoS from ``wire.STREAMS``).
+Each service declares a liveliness token ``ddteleop/<session>/presence/<service>``;
+``wait_for_presence`` is how the launcher knows everyone is up. ``run_router`` is ``ddteleop router``.
 """
 
 from __future__ import annotations
