@@ -214,5 +214,5 @@ def test_a_line_holds_its_links_delay_and_jitter_plus_a_stall_at_twice_the_faste
     lossy = DelayLine(LinkConfig(delay_ms=1.0, loss=0.5, seed=1), capacity=1)
     got = [lossy.push(i * MS, i, "m", i) for i in range(40)]
     assert got.count(True) == 1 and got.count(False) == lossy.dropped > 0 and got.count(None) == lossy.full > 0
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError, match="capacity"):
         DelayLine(LinkConfig(), capacity=0)

@@ -34,6 +34,8 @@ from collections import deque
 
 import numpy as np
 
+from .config import ConfigError
+
 _BLOCK = 1024  # jitter draws are made in blocks: one numpy call per 1024 samples, not per sample
 
 STREAM_RATE_HZ = 1000.0  # the fastest stream a link carries at the paper's values (master/command, 1 kHz)
@@ -72,7 +74,7 @@ class DelayLine:
         self.last_release_ns: int | None = None
         self.capacity = line_capacity(config) if capacity is None else int(capacity)
         if self.capacity < 1:
-            raise ValueError(f"capacity must be >= 1, got {capacity!r}")
+            raise ConfigError("capacity", f"must be >= 1, got {capacity!r}")
         self.pushed = 0
         self.dropped = 0
         self.full = 0  # refused: the line held capacity items
