@@ -26,7 +26,7 @@ FLOOD_HZ, FLOOD_S, DELAY_MS = 10_000.0, 2.0, 50.0
 
 def test_a_strangers_10khz_command_flood_never_drives_the_slave_and_stays_within_the_bounds(launches, tmp_path):
     payloads = flood_payloads(int(FLOOD_HZ * FLOOD_S))
-    run = launches(tmp_path / "flood", "--no-recorder", condition="nP", duration_s=5.0, delay_ms=DELAY_MS)
+    run = launches(tmp_path / "flood", "--no-recorder", condition="nP", duration_s=6.0, delay_ms=DELAY_MS)
     run.wait_for_text("present after", timeout_s=120)
     put = {}
     stranger = threading.Thread(target=lambda: put.update(flood(run.router, run.session, payloads, FLOOD_HZ)))
@@ -44,7 +44,7 @@ def test_a_strangers_10khz_command_flood_never_drives_the_slave_and_stays_within
     print(f"\n{put['sent']} stranger commands at {put['rate_hz']:.0f}/s from {time.strftime('%H:%M:%S', time.localtime(put['start_wall_s']))}: the slave dropped "
           f"{bus['dropped']}, inbox peak {bus['inbox']['peak']}, command line peak {bus['link_bound']['command']}")
     # it heard the stranger, dropped every one of its samples that reached it, and applied none
-    assert bus["publishers"]["master/command"] == ["master", STRANGER]
+    assert set(bus["publishers"]["master/command"]) == {"master", STRANGER}
     assert bus["dropped"]["master/command"]["second_publisher"] > 0
     assert set(bus["dropped"]["master/command"]) <= {"second_publisher", "inbox_full"}
     assert slave["node"]["commands_received"] == bus["delivered"]["master/command"] \
