@@ -19,6 +19,25 @@ and cost ~0.1 core per 1 kHz process; at normal priority it did not lower the sh
 than 1 ms late (docs/runtime.md). Each pass handles at most the arrivals already in the inbox and
 stops early once an event is due, so a process that falls behind still runs its timers and releases.
 
+The inbox is bounded per stream (``inbox_max``; ``inbox_bound(hold_s)``): a stream may have there
+the arrivals of ``hold_s`` at the fastest stream's nominal rate, twice over,
+
+    inbox_max = ceil(INBOX_FACTOR * delay.STREAM_RATE_HZ * hold_s)
+
+A service holds ``INBOX_HOLD_S`` = 5 s (``INBOX_MAX`` = 10,000 per stream): a service that far
+behind its input is failing anyway (the slave holds the arm after 20 ms without a fresh command).
+The recorder, the one process that must keep every sample, holds 60 s (``RecorderNode.inbox_hold_s``,
+120,000 per stream; ``process.run_node_process`` takes a node's ``inbox_hold_s``): it falls
+seconds behind on a loaded host and catches up (8-15 s behind seen at nice 19 on this 2-core host,
+where a 10 s bound dropped samples of a trial without any flood), and a recorder further behind
+than a minute cannot drain it within its allowance at the stop anyway. Per stream, so a flood on
+one key fills that key's share alone: the trial's other streams, its stop and its end markers still
+come through. A sample that finds its stream's share full is dropped on the Zenoh thread (never
+blocked there: that would hold up the router and, through congestion control BLOCK, the
+publishers), counted as ``INBOX_FULL`` on its stream and logged rate-limited; presence changes are
+always queued. ``counters()["inbox"]`` has the bound, the most each stream held and what the inbox
+holds now.
+
 ``now_ns()`` is ``time.time_ns()``: comparable across processes on one host, so ``recv_ns - t_ns``
 is a one-way latency. Control streams go out express at high priority (QoS from ``wire.STREAMS``).
 Each service declares a liveliness token ``ddteleop/<session>/presence/<service>``;
@@ -29,6 +48,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import os
 import queue
 import signal
@@ -39,8 +59,9 @@ import time
 import zenoh
 
 from . import wire
-from .bus import Bus, Publisher, Subscription, Timer
+from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
 from .config import ConfigError
+from .delay import STREAM_RATE_HZ
 from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
 
@@ -55,6 +76,18 @@ _QOS = {
     "display": (zenoh.Priority.DATA_LOW, zenoh.CongestionControl.DROP),
 }
 _IDLE_WAIT_S = 0.1  # with nothing scheduled, still look at the stop flag this often
+
+# the inbox's bound per stream (module docstring)
+INBOX_FACTOR = 2.0
+INBOX_HOLD_S = 5.0  # a service's (the recorder's own: services/recorder/node.py)
+
+
+def inbox_bound(hold_s: float) -> int:
+    """Samples of one stream the inbox may hold: ``hold_s`` at the fastest stream's rate, twice over."""
+    return math.ceil(INBOX_FACTOR * STREAM_RATE_HZ * hold_s)
+
+
+INBOX_MAX = inbox_bound(INBOX_HOLD_S)
 
 
 def set_realtime(priority: int) -> bool:
@@ -133,8 +166,10 @@ class ZenohBus(Bus):
     def __init__(self, session: str = "default", links: dict | None = None, *,
                  zenoh_config: zenoh.Config | None = None, settings: ZenohSettings | None = None,
                  strict: bool = False, spin_us: float = 0.0, switch_interval_s: float | None = 0.0005,
-                 realtime_priority: int | None = None):
+                 realtime_priority: int | None = None, inbox_max: int = INBOX_MAX):
         super().__init__(session, links, strict=strict)
+        if isinstance(inbox_max, bool) or not isinstance(inbox_max, int) or inbox_max < 1:
+            raise ConfigError("inbox_max", f"must be an int >= 1, got {inbox_max!r}")
         self.realtime = set_realtime(realtime_priority) if realtime_priority else False
         if switch_interval_s is not None:
             # a Zenoh thread waiting for the GIL to enqueue a sample would otherwise wait up to
@@ -151,7 +186,13 @@ class ZenohBus(Bus):
         if not spin_us >= 0:  # NaN too
             raise ConfigError("spin_us", f"must be >= 0, got {spin_us!r}")
         self.spin_ns = int(spin_us * 1000)
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()  # (fn, args) for the loop, in arrival order
+        # (fn, args, stream) for the loop, in arrival order; stream None: never dropped (presence)
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.inbox_max = inbox_max  # per stream
+        self._inbox_held: dict[str, int] = {}  # stream -> its samples in the inbox now
+        self._inbox_peak: dict[str, int] = {}
+        self._inbox_dropped: dict[str, int] = {}  # stream -> samples refused: its share was full
+        self._inbox_lock = threading.Lock()  # the three above: Zenoh threads and the loop
         self._doorbell = Doorbell()
         # held by the owner's thread except while run() waits: whoever holds it may run bus code
         self._loop_lock = threading.Lock()
@@ -189,14 +230,15 @@ class ZenohBus(Bus):
         clock = time.time_ns
 
         def on_sample(sample, _stream=stream, _subs=subs):  # a Zenoh thread
-            dispatch(receive, (_stream, _subs, sample.payload.to_bytes(), clock()))
+            dispatch(receive, (_stream, _subs, sample.payload.to_bytes(), clock()), _stream)
 
         self._zsubs[stream] = self.zenoh.declare_subscriber(sub.key, on_sample)
 
-    def _dispatch(self, fn, args) -> None:
+    def _dispatch(self, fn, args, stream: str | None = None) -> None:
         """From any thread: run ``fn(*args)`` now if the loop is waiting and nothing older is
-        queued, else queue it for the loop. Never blocks, so a Zenoh thread is never held up by a
-        busy loop, and ``close()`` cannot deadlock on a callback in flight."""
+        queued, else queue it for the loop, or drop it if it is a sample of ``stream`` and the
+        inbox holds ``inbox_max`` of that stream's. Never blocks, so a Zenoh thread is never held
+        up by a busy loop, and ``close()`` cannot deadlock on a callback in flight."""
         lock = self._loop_lock
         if not self._stopped and self._inbox.empty() and lock.acquire(blocking=False):
             try:
@@ -216,7 +258,19 @@ class ZenohBus(Bus):
                     return
             finally:
                 lock.release()
-        self._inbox.put((fn, args))
+        if stream is not None:
+            with self._inbox_lock:
+                held = self._inbox_held.get(stream, 0)
+                if held >= self.inbox_max:
+                    self._inbox_dropped[stream] = self._inbox_dropped.get(stream, 0) + 1
+                    self._rlog(("drop", stream, INBOX_FULL), logging.WARNING,
+                               "dropped a sample on %s (%s): the inbox holds %d of it (its bound), the loop is behind",
+                               stream, INBOX_FULL, held)
+                    return
+                self._inbox_held[stream] = held + 1
+                if held >= self._inbox_peak.get(stream, 0):
+                    self._inbox_peak[stream] = held + 1
+        self._inbox.put((fn, args, stream))
         self._doorbell.ring()
 
     def _start_timer(self, timer: Timer) -> None:
@@ -228,11 +282,16 @@ class ZenohBus(Bus):
     def inject(self, stream: str, payload: bytes) -> None:
         """Hand raw bytes to ``stream``'s subscribers as if they came from the network (thread-safe;
         from a callback, the sample waits for the loop: callbacks never nest)."""
-        self._dispatch(self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns()))
+        self._dispatch(self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns()), stream)
 
     def counters(self) -> dict:
         out = super().counters()
         out["dispatch"] = {"on_arrival": self._dispatched[0], "by_loop": self._dispatched[1]}
+        with self._inbox_lock:
+            for stream, n in self._inbox_dropped.items():
+                out["dropped"].setdefault(stream, {})[INBOX_FULL] = n
+            out["inbox"] = {"max_per_stream": self.inbox_max, "peak": dict(self._inbox_peak),
+                            "pending": self._inbox.qsize()}
         return out
 
     # ------------------------------------------------------------------ presence
@@ -352,6 +411,7 @@ class ZenohBus(Bus):
 
     def _loop(self, until_ns) -> None:
         inbox, events, doorbell, lock = self._inbox, self._events, self._doorbell, self._loop_lock
+        held, held_lock = self._inbox_held, self._inbox_lock
         clock = time.time_ns
         pop = heapq.heappop
         spin_ns = self.spin_ns
@@ -367,9 +427,12 @@ class ZenohBus(Bus):
             # (an inbox that never empties) still runs its timers and link releases near their time
             for _ in range(inbox.qsize()):
                 try:
-                    fn, args = inbox.get_nowait()
+                    fn, args, stream = inbox.get_nowait()
                 except queue.Empty:
                     break
+                if stream is not None:
+                    with held_lock:
+                        held[stream] -= 1
                 dispatched[1] += 1
                 fn(*args)
                 if self._stopped or (events and events[0][0] <= clock()):
