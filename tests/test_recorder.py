@@ -466,3 +466,30 @@ def test_a_count_never_reached_closes_at_drain_max_and_is_unaccounted_for(tmp_pa
                    "inbox_full": 0, "unexplained": 20}
     assert acc["streams"]["launcher/trial"]["unexplained"] == 0
     assert "master/state +20" in accounting_failure(acc)
+
+
+class PresenceBus(MemoryBus):
+    """A memory bus that tells its watchers who is present, as the Zenoh bus does."""
+
+    def watch_presence(self, callback):
+        self.presence = callback
+
+
+def test_a_stranger_without_an_end_marker_is_not_waited_for():
+    """A publisher whose presence token was never seen (a stranger flooding a key) sends no end
+    marker: after the quiet spell the recorder closes instead of waiting to drain_max_s, and names it."""
+    late = LateTail(held=0)
+    rconf = RecorderConfig(rrd_path="", enabled=False, drain_quiet_s=0.3, drain_max_s=5.0)
+    bus = PresenceBus(SESSION, strict=True)
+    rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
+    rec.attach(bus)
+    bus.presence("master", True)
+    late.attach(bus)
+    stranger = bus.publisher("intruder", "master/state")
+    for i in range(10):
+        bus.call_at(i * 1_000_000 + 500, lambda t: stranger.put(sample_fields("master/state", stranger.seq)))
+    bus.run(until_ns=int(10e9))
+    s = rec.summary()
+    assert rec.closed and s["drain_end"] == "quiet"
+    assert s["drain_waited_for"] == {"intruder master/state": "no end marker (not a service of the trial)"}
+    assert bus.now_ns() < late.duration_ns + 2e9  # not drain_max_s

@@ -42,6 +42,7 @@ log = logging.getLogger("ddteleop.recorder")
 
 APPLICATION_ID = "ddteleop"
 # which configured link each delayed stream travels to its subscribers (the recorder sees it before)
+CONDUCTOR = wire.STREAMS["launcher/trial"].publisher  # the trial's conductor: no presence token, but its ends come
 STREAM_LINKS = {"master/command": ("command",), "slave/feedback": ("feedback", "video")}
 
 
@@ -187,6 +188,7 @@ class RecorderNode(Node):
         self.acked: set[str] = set()  # publishers told their streams are complete (recorder/ack)
         self._presence_known = False
         self._gone: set[str] = set()  # services whose presence token vanished
+        self._present: set[str] = set()  # services whose presence token was ever seen
         self.drain_end: str | None = None  # how the drain after the stop ended
         self.drain_waited_for: dict[str, str] = {}  # what was still unfinished when it ended
         self._state_ns = -(2**62)
@@ -524,6 +526,8 @@ class RecorderNode(Node):
 
     def _on_presence(self, service: str, alive: bool) -> None:
         (self._gone.discard if alive else self._gone.add)(service)
+        if alive:
+            self._present.add(service)
 
     def _in_flight(self, publisher: str, stream: str, sent: int) -> int:
         """Samples of ``sent`` (an end marker's count) above the last seq received of ``publisher``."""
@@ -536,7 +540,10 @@ class RecorderNode(Node):
         for stream in wire.DATA_STREAMS:
             for publisher, seq in self.gaps.last.get(stream, {}).items():
                 if (publisher, stream) not in self.ends:
-                    waiting[f"{publisher} {stream}"] = "no end marker" + (" (left)" if publisher in self._gone else "")
+                    why = " (left)" if publisher in self._gone else ""
+                    if self._presence_known and publisher not in self._present and publisher != CONDUCTOR:
+                        why = " (not a service of the trial)"  # a stranger: nothing to wait for
+                    waiting[f"{publisher} {stream}"] = "no end marker" + why
         for (publisher, stream), sent in self.ends.items():
             in_flight = self._in_flight(publisher, stream, sent)
             if in_flight:
@@ -576,7 +583,8 @@ class RecorderNode(Node):
         quiet = now_ns - self._drain_since_ns >= self.config.drain_quiet_s * 1e9
         waiting = self.unfinished()
         blocking = {k: v for k, v in waiting.items()
-                    if not (quiet and v.startswith("no end marker") and (v.endswith("(left)") or not self._presence_known))}
+                    if not (quiet and v.startswith("no end marker")
+                            and (v.endswith(("(left)", "(not a service of the trial)")) or not self._presence_known))}
         if not blocking:
             self.drain_end = "complete" if not waiting else "quiet"
         elif now_ns - self._stop_ns >= self.config.drain_max_s * 1e9:
