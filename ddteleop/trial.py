@@ -242,7 +242,7 @@ class Conductor(Node):
         return out
 
     def metrics(self) -> dict:
-        from services.evaluation import evaluate_trial
+        from ddteleop.evaluation import evaluate_trial
 
         arrays = self.arrays()
         n = len(self.master_t_ns)

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from services.common.config import ConfigError
-from services.evaluation import (
+from ddteleop.evaluation import (
     EvaluationConfig,
     downsample,
     dtw_distance,

@@ -27,7 +27,7 @@ from services.common import wire
 from services.common.process import END_ACK_MAX_S
 from services.common.host_noise import allowance_ms
 from services.common.orphans import processes_matching, stop_processes
-from services.evaluation import TRIAL_FIELDS, evaluate_trial
+from ddteleop.evaluation import TRIAL_FIELDS, evaluate_trial
 
 pytestmark = pytest.mark.zenoh
 ROOT = Path(__file__).resolve().parents[1]

@@ -287,7 +287,7 @@ def test_pd12_series_from_rows_feeds_the_dtw_analysis():
     got = stats.pd12_series_from_rows(rows)
     assert set(got) == {"0", "1", "2"} and got["1"]["Tk"] == list(series[1]["Tk"])
     assert stats.dtw_analysis(got)["distances"] == stats.dtw_analysis(series)["distances"]
-    from services.evaluation import dtw_distance  # the measure module's DTW, as the runner may pass it
+    from ddteleop.evaluation import dtw_distance  # the measure module's DTW, as the runner may pass it
 
     passed = stats.dtw_analysis(got, dtw=dtw_distance)["distances"]
     assert passed["2"]["Tk"] == pytest.approx(stats.dtw_analysis(got)["distances"]["2"]["Tk"])
