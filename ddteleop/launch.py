@@ -26,6 +26,7 @@ from services.common.orphans import die_with_parent, stop_processes
 from services.common.process import END_ACK_MAX_S
 
 from .accounting import accounting, failure as accounting_failure
+from .config_args import config_from_args, forwarded_config_argv
 from .ports import ChildDied, endpoint_host_port, wait_port
 
 log = logging.getLogger("ddteleop.launch")
@@ -328,7 +329,6 @@ def cmd_conduct(args) -> int:
     and ignored until metrics.json is written (compose stops every container at once, so the stop
     signal often comes while we are still collecting the services' summaries).
     """
-    from .cli import config_from_args
 
     config = config_from_args(args)
     services = [s.strip() for s in args.services.split(",") if s.strip()]
@@ -376,7 +376,6 @@ def _wait_recorder(router: str, session: str, timeout_s: float, abort, secure: s
 
 
 def launch(args) -> int:
-    from .cli import config_from_args, forwarded_config_argv
 
     if not args.session:
         args.session = f"trial{os.getpid()}"

@@ -17,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .config_args import add_config_args, config_from_args
+
 TOLERANCE_N_M = 1e-6
 
 
 def add_replay_args(p) -> None:
-    from .cli import add_config_args
 
     p.add_argument("recording", help="a trial's recording.rrd")
     add_config_args(p)
@@ -39,7 +40,6 @@ def dd_config_for(recording: Path, args):
     if metrics.is_file() and not (args.config or args.overrides):
         cfg = json.loads(metrics.read_text())["config"]
         return build(DDParams, cfg["dd"], "dd"), build(MeasuresConfig, cfg["measures"], "measures"), str(metrics)
-    from .cli import config_from_args
 
     config = config_from_args(args)
     return config.dd, config.measures, "configuration flags"

@@ -24,6 +24,8 @@ import numpy as np
 from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError
 
+from .config_args import add_config_args, config_from_args, forwarded_config_argv
+
 # The study records through the conductor only (no recorder): slave/links is display only, so the
 # arm's link poses are not published (the same trial otherwise, bit for bit). A --set flag overrides.
 STUDY_OVERRIDES = ("slave.links_rate_hz=0",)
@@ -32,7 +34,6 @@ ROW_MEASURES = ("rms_on_path_m", "rms_off_path_m", "internal_force_on_N", "inter
 
 
 def add_study_args(p) -> None:
-    from .cli import add_config_args
 
     add_config_args(p)
     p.add_argument("--subjects", type=int, default=12, help="number of emulated subjects (default 12, Sec. 5.4)")
@@ -185,7 +186,6 @@ def off_path_windows(t_s, on_path) -> list[tuple[float, float]]:
 
 def study_plan(args, seed: int, conditions) -> tuple[list[str], list[tuple]]:
     """The command's ``--set`` overrides, and each trial as ``(subject, condition, order, overrides)``."""
-    from .cli import forwarded_config_argv
 
     fwd = forwarded_config_argv(args)
     base_overrides = [fwd[i + 1] for i in range(len(fwd)) if fwd[i] == "--set"]
@@ -197,7 +197,6 @@ def study_plan(args, seed: int, conditions) -> tuple[list[str], list[tuple]]:
 
 
 def main(args) -> int:
-    from .cli import config_from_args
     from .report import write_report, write_trials_csv
 
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]

@@ -28,6 +28,7 @@ from pathlib import Path
 from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError, parse_override
 
+from .config_args import add_config_args, config_from_args, forwarded_config_argv
 from .study import ROW_MEASURES, STUDY_OVERRIDES, _trial_overrides, condition_order, run_one
 
 # named preset sets: axis name -> the config key its values set
@@ -95,7 +96,6 @@ class PlannedTrial:
 
 
 def add_sweep_args(p) -> None:
-    from .cli import add_config_args
     from .study import add_runner_args
 
     add_config_args(p)
@@ -122,7 +122,6 @@ def parse_conditions(text: str) -> list[str]:
 
 def plan_sweep(args, axes, points, task) -> list[PlannedTrial]:
     """Every trial of the sweep with its whole configuration (each validated here, on the client)."""
-    from .cli import config_from_args, forwarded_config_argv
     from .config import load_config
     from .runner import trial_key
 
@@ -276,7 +275,6 @@ def main(args, trial_fn=run_one) -> int:
         raise ConfigError("--grid", f"the same parameter swept twice: {', '.join(names)}")
     points = grid_points(axes, args.zip)
     conditions = parse_conditions(args.conditions)
-    from .cli import config_from_args
 
     task = task_data(config_from_args(args).task())  # read once, here; workers get it as data
     plan = plan_sweep(args, axes, points, task)

@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from ddteleop.cli import add_config_args, config_from_args, forwarded_config_argv
+from ddteleop.config_args import add_config_args, config_from_args, forwarded_config_argv
 from ddteleop.config import load_config
 from services.common.config import ConfigError
 
