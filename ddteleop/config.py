@@ -33,6 +33,7 @@ from services.common.config import (
     build,
     load_tree,
     require_choice,
+    require_int,
     require_non_negative,
     require_positive,
     to_dict,
@@ -64,12 +65,8 @@ class TrialConfig:
         require_positive("max_duration_s", self.max_duration_s)
         if self.laps == 0 and self.duration_s == 0:
             raise ConfigError("laps", "either laps or duration_s must be > 0")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError("seed", f"must be an integer >= 0, got {self.seed!r}")
-        for name in ("subject", "population_seed"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ConfigError(name, f"must be an integer >= 0, got {v!r}")
+        for name in ("seed", "subject", "population_seed"):
+            require_int(name, getattr(self, name), 0)
         if not self.session or any(c in self.session for c in "/*$#? "):
             raise ConfigError("session", f"must be a non-empty key chunk without / * $ # ? or spaces, got {self.session!r}")
 

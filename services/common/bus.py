@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import wire
-from .config import ConfigError, require_non_negative, require_positive
+from .config import ConfigError, require_int, require_non_negative, require_positive
 from .delay import DelayLine
 
 log = logging.getLogger("ddteleop.bus")
@@ -104,8 +104,7 @@ class LinkConfig:
         require_non_negative("loss", self.loss)
         if self.loss >= 1.0:
             raise ConfigError("loss", f"must be in [0, 1), got {self.loss!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError("seed", f"must be an int >= 0, got {self.seed!r}")
+        require_int("seed", self.seed, 0)
 
 
 class _RateLimitedLog:

@@ -46,6 +46,16 @@ def require_range(name: str, value: float, low: float, high: float) -> None:
         raise ConfigError(name, f"must be in [{low}, {high}], got {value!r}")
 
 
+def require_int(name: str, value, low: int | None = None, high: int | None = None) -> None:
+    """An int (not a bool, which Python counts as one), within ``[low, high]`` where given."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(name, f"must be an integer, got {value!r}")
+    if low is not None and value < low or high is not None and value > high:
+        bounds = f"in [{low}, {high}]" if low is not None and high is not None else \
+            (f">= {low}" if low is not None else f"<= {high}")
+        raise ConfigError(name, f"must be an integer {bounds}, got {value!r}")
+
+
 def require_choice(name: str, value: Any, choices) -> None:
     if value not in choices:
         raise ConfigError(name, f"must be one of {sorted(choices)}, got {value!r}")

@@ -60,7 +60,7 @@ import zenoh
 
 from . import wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
-from .config import ConfigError
+from .config import ConfigError, require_int
 from .delay import STREAM_RATE_HZ
 from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
@@ -168,8 +168,7 @@ class ZenohBus(Bus):
                  strict: bool = False, spin_us: float = 0.0, switch_interval_s: float | None = 0.0005,
                  realtime_priority: int | None = None, inbox_max: int = INBOX_MAX):
         super().__init__(session, links, strict=strict)
-        if isinstance(inbox_max, bool) or not isinstance(inbox_max, int) or inbox_max < 1:
-            raise ConfigError("inbox_max", f"must be an int >= 1, got {inbox_max!r}")
+        require_int("inbox_max", inbox_max, 1)
         self.realtime = set_realtime(realtime_priority) if realtime_priority else False
         if switch_interval_s is not None:
             # a Zenoh thread waiting for the GIL to enqueue a sample would otherwise wait up to

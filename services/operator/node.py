@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from services.common.conditions import CONDITIONS
-from services.common.config import ConfigError, require_choice, require_positive
+from services.common.config import ConfigError, require_choice, require_int, require_positive
 from services.common.node import Node
 from services.common.task import Task
 
@@ -36,8 +36,7 @@ class OperatorNode(Node):
         require_choice("condition", condition, CONDITIONS)
         if not isinstance(subject, SubjectParams) or subject.index < 0:
             raise ConfigError("subject", "must be a study subject's SubjectParams (index >= 0)")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ConfigError("seed", f"must be an integer >= 0, got {seed!r}")
+        require_int("seed", seed, 0)
         require_positive("rate_hz", rate_hz)
         require_positive("master_timeout_s", master_timeout_s)
         require_positive("video_timeout_s", video_timeout_s)

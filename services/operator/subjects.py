@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from services.common.config import ConfigError, require_choice, require_range
+from services.common.config import require_choice, require_int, require_range
 
 EXPERIENCE_LEVELS = ("none", "regular", "good", "excellent", "expert")
 
@@ -96,8 +96,7 @@ class SubjectParams:
     return_rate_rad_s: float = 0.4  # partner only: how fast it drifts back to the nominal path
 
     def __post_init__(self):
-        if isinstance(self.index, bool) or not isinstance(self.index, int) or self.index < -1:
-            raise ConfigError("index", f"must be an integer >= -1, got {self.index!r}")
+        require_int("index", self.index, -1)
         require_choice("experience", self.experience, EXPERIENCE_LEVELS)
         for name, (low, high) in VALID_RANGES.items():
             require_range(name, getattr(self, name), low, high)
@@ -128,18 +127,15 @@ def subject(index: int, seed: int = 0) -> SubjectParams:
     a repeated-measures study must use one seed for all five conditions of a subject.
     Indices past 11 repeat the Sec. 5.4 experience pattern with fresh draws.
     """
-    if isinstance(index, bool) or not isinstance(index, int) or index < 0:
-        raise ConfigError("subject", f"must be an integer >= 0, got {index!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError("seed", f"must be an integer >= 0, got {seed!r}")
+    require_int("subject", index, 0)
+    require_int("seed", seed, 0)
     rng = np.random.default_rng([seed, index, 0x5B])
     return _draw(rng, STUDY_EXPERIENCE[index % STUDY_SIZE], index)
 
 
 def expert_partner(seed: int = 0) -> SubjectParams:
     """The Ha partner: practised at this task with other training persons (Sec. 5.3)."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError("seed", f"must be an integer >= 0, got {seed!r}")
+    require_int("seed", seed, 0)
     rng = np.random.default_rng([seed, 0xE7, 0x5B])
     return _draw(rng, "expert", -1)
 

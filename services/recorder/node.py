@@ -32,7 +32,7 @@ import numpy as np
 import pyarrow as pa
 
 from services.common import wire
-from services.common.config import ConfigError, require_non_negative, require_positive
+from services.common.config import ConfigError, require_int, require_non_negative, require_positive
 from services.common.node import Node
 
 from . import display, layout
@@ -77,9 +77,7 @@ class RecorderConfig:
     def __post_init__(self):
         require_positive("flush_period_s", self.flush_period_s)
         for name in ("min_batch_rows", "max_batch_rows"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(name, f"must be an integer >= 1, got {v!r}")
+            require_int(name, getattr(self, name), 1)
         if self.min_batch_rows > self.max_batch_rows:
             raise ConfigError("min_batch_rows", "must be <= max_batch_rows")
         require_positive("max_batch_age_s", self.max_batch_age_s)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from services.common.config import (
     ConfigError,
     require_choice,
+    require_int,
     require_non_negative,
     require_positive,
     require_range,
@@ -85,7 +86,7 @@ class SlaveConfig:
                 require_positive("joint_force_limits_N_m", v)
         require_range("position_gain", self.position_gain, 1e-3, 1.0)
         require_range("velocity_gain", self.velocity_gain, 0.0, 1.0)
-        _require_int("ik_iterations", self.ik_iterations, 1, 200)
+        require_int("ik_iterations", self.ik_iterations, 1, 200)
         require_range("ik_damping", self.ik_damping, 1e-6, 1.0)
         require_range("null_space_gain", self.null_space_gain, 0.0, 1.0)
         require_range("null_space_rate_hz", self.null_space_rate_hz, 0.1, self.physics_rate_hz)
@@ -98,7 +99,7 @@ class SlaveConfig:
         require_positive("max_command_speed_m_s", self.max_command_speed_m_s)
         require_positive("command_timeout_s", self.command_timeout_s)
         require_range("links_rate_hz", self.links_rate_hz, 0.0, self.physics_rate_hz)
-        _require_int("solver_iterations", self.solver_iterations, 1, 1000)
+        require_int("solver_iterations", self.solver_iterations, 1, 1000)
 
     @property
     def dt_s(self) -> float:
@@ -109,7 +110,3 @@ class SlaveConfig:
         return tuple(float(v) for v in (self.joint_force_limits_N_m or ROBOTS[self.robot].joint_force_limits_N_m))
 
 
-def _require_int(name: str, value, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(name, f"must be an integer, got {value!r}")
-    require_range(name, value, low, high)
