@@ -1,7 +1,7 @@
 """compose.yaml and the image, checked without Docker (scripts/compose-smoke.sh runs them for real).
 
 The stack must name every service of a trial and every DDTELEOP_* variable the CLI reads (the list is
-taken from ddteleop/cli.py, and each name is checked to change what the CLI parses), run on the host's
+taken from ddteleop/cli.py and config_args.py, and each name is checked to change what the CLI parses), run on the host's
 network, build on it, write ./runs through a bind mount as a non-root user, and hand each container
 a command line the CLI accepts. The service entrypoint's lingering, which makes the conductor's exit
 the one that ends `docker-compose up --abort-on-container-exit`, is run with a stand-in `ddteleop`.
@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ddteleop import cli
+from ddteleop import cli, config_args
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = yaml.safe_load((ROOT / "compose.yaml").read_text())
@@ -30,9 +30,10 @@ INTERPOLATION = re.compile(r"\$\{(\w+)(?::?-([^}]*))?\}")
 
 
 def cli_env_names() -> set[str]:
-    """Every DDTELEOP_* name ddteleop/cli.py reads: _env("X") calls and literal names."""
-    source = Path(cli.__file__).read_text()
-    names = {cli.ENV_PREFIX + n for n in re.findall(r'_env\(\s*"(\w+)"\s*\)', source)}
+    """Every DDTELEOP_* name the CLI reads (ddteleop/cli.py and the configuration flags'
+    config_args.py): _env("X") calls and literal names."""
+    source = Path(cli.__file__).read_text() + Path(config_args.__file__).read_text()
+    names = {config_args.ENV_PREFIX + n for n in re.findall(r'_env\(\s*"(\w+)"\s*\)', source)}
     names |= set(re.findall(r'"(DDTELEOP_\w+)"', source))
     return names
 
@@ -79,7 +80,7 @@ def test_the_cli_variables_are_found_and_each_one_changes_what_the_cli_parses():
     assert {"DDTELEOP_CONDITION", "DDTELEOP_DELAY_MS", "DDTELEOP_JITTER_MS", "DDTELEOP_LOSS",
             "DDTELEOP_SUBJECT", "DDTELEOP_SEED", "DDTELEOP_DURATION", "DDTELEOP_LAPS",
             "DDTELEOP_SESSION", "DDTELEOP_CONFIG", "DDTELEOP_ROUTER"} <= names
-    clean = {k: v for k, v in os.environ.items() if not k.startswith(cli.ENV_PREFIX)}
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(config_args.ENV_PREFIX)}
     base = parsed_defaults(clean)
     for name in sorted(names):
         changed = parsed_defaults(dict(clean, **{name: "7"}))
@@ -107,7 +108,7 @@ def test_every_container_gets_every_variable_from_the_host_environment():
 
 def test_empty_variables_mean_the_launchers_defaults():
     # compose passes "" for an unset variable; the CLI must read that as "not given"
-    clean = {k: v for k, v in os.environ.items() if not k.startswith(cli.ENV_PREFIX)}
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(config_args.ENV_PREFIX)}
     blank = {name: "" for name in cli_env_names()}
     assert parsed_defaults(dict(clean, **blank)) == parsed_defaults(clean)
 
@@ -283,7 +284,7 @@ def test_no_lingering_when_asked(entry):
 def test_compose_joins_everyone_as_peers_unless_the_mode_says_client():
     default = interpolate(SERVICES["master"]["environment"]["DDTELEOP_ZENOH_MODE"])
     assert default == "peer"
-    clean = {k: v for k, v in os.environ.items() if not k.startswith(cli.ENV_PREFIX)}
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(config_args.ENV_PREFIX)}
     for mode in ("peer", "client"):
         old = dict(os.environ)
         try:
