@@ -1,6 +1,6 @@
 """The Dask runner of ``ddteleop sweep`` / ``study``: throughput, scaling and its overhead per trial.
 
-    .venv/bin/python bench/sweep.py [--trials 4] [--duration 20] [--rounds 2] [--json FILE]
+    .venv/bin/python bench/sweep.py [--trials 8] [--duration 20] [--rounds 4] [--json FILE]
 
 Runs ``--trials`` trials of ``--duration`` simulated seconds (condition nP, subjects 0.., as the
 study runs them: ``study.run_one``) three ways, after one warm-up trial per process:
@@ -10,7 +10,9 @@ study runs them: ``study.run_one``) three ways, after one warm-up trial per proc
 - on another of 2 workers.
 
 Both clusters stay up and the three ways take turns, ``--rounds`` times, so a change in the
-shared machine's load falls on all three alike; each figure sums its rounds.
+shared machine's load falls on all three alike; each figure sums its rounds. The defaults (8 trials,
+4 rounds: ~4.5 min) because one trial's CPU time spreads by ~5 % between runs: with 4 trials and 2
+rounds the overhead figure swung from +0.6 % to +6.3 % on a quiet host.
 
 It prints trials per second with 1 and 2 workers and their ratio (target >= 1.8 on 2 cores), the
 engine's overhead per trial against the in-process runner (target <= 5 %), in wall time and in the
@@ -88,9 +90,9 @@ def _warm_up(client, config, task):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=4)
+    ap.add_argument("--trials", type=int, default=8)
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per trial")
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
     from contextlib import ExitStack
