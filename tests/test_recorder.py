@@ -11,6 +11,7 @@ from ddteleop.accounting import accounting, failure as accounting_failure
 from ddteleop.ports import free_port, wait_port
 from services.common import wire
 from services.common.bus import LinkConfig
+from services.common.config import ConfigError
 from services.common.memory_bus import MemoryBus
 from services.common.node import Node
 from services.common.task import Task
@@ -493,3 +494,29 @@ def test_a_stranger_without_an_end_marker_is_not_waited_for():
     assert rec.closed and s["drain_end"] == "quiet"
     assert s["drain_waited_for"] == {"intruder master/state": "no end marker (not a service of the trial)"}
     assert bus.now_ns() < late.duration_ns + 2e9  # not drain_max_s
+
+
+def test_a_strangers_samples_past_stranger_record_max_are_counted_not_recorded(tmp_path):
+    """A flood from a publisher the trial does not know costs the recorder no more than its first
+    stranger_record_max samples; the trial's own publishers are recorded whole."""
+    late = LateTail(held=0)
+    rconf = RecorderConfig(rrd_path=str(tmp_path / "recording.rrd"), drain_quiet_s=0.3, drain_max_s=5.0,
+                           stranger_record_max=100)
+    bus = PresenceBus(SESSION, strict=True)
+    rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
+    rec.attach(bus)
+    bus.presence("master", True)
+    late.attach(bus)
+    stranger = bus.publisher("intruder", "master/state")
+    for i in range(400):
+        bus.call_at(i * 1_000_000 + 500, lambda t: stranger.put(sample_fields("master/state", stranger.seq)))
+    bus.run(until_ns=int(10e9))
+    s = rec.summary()
+    assert rec.closed
+    assert s["streams"]["master/state"]["intruder"]["received"] == 100
+    assert s["not_recorded"] == {"master/state": {"intruder": 300}}
+    assert s["streams"]["master/state"]["master"]["received"] == late.sent
+    rows = Recording(tmp_path / "recording.rrd").stream_counts()["master/state"]
+    assert rows == late.sent + 100
+    with pytest.raises(ConfigError, match="stranger_record_max"):
+        RecorderConfig(stranger_record_max=0)

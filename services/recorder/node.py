@@ -73,9 +73,15 @@ class RecorderConfig:
     # (0: close at the stop instant, the memory bus's way: every sample has been delivered by then)
     drain_max_s: float = 5.0  # ... or after this long in any case
     scene: bool = True  # build the 3D scene from the slave's PyBullet world (else table/path/obstacles only)
+    # Samples recorded per stream of a publisher that is not a service of the trial (no presence
+    # token, not the conductor), after which its samples are counted, not recorded: the intrusion
+    # is in the recording, and a stranger's flood cannot grow the recording without bound (50,000
+    # samples in 5 s in bench/flood.py). Decoding them on the bus still costs what it costs.
+    stranger_record_max: int = 1000
 
     def __post_init__(self):
         require_positive("flush_period_s", self.flush_period_s)
+        require_int("stranger_record_max", self.stranger_record_max, 1)
         for name in ("min_batch_rows", "max_batch_rows"):
             require_int(name, getattr(self, name), 1)
         if self.min_batch_rows > self.max_batch_rows:
@@ -187,6 +193,8 @@ class RecorderNode(Node):
         self._presence_known = False
         self._gone: set[str] = set()  # services whose presence token vanished
         self._present: set[str] = set()  # services whose presence token was ever seen
+        self._muted: dict[str, set[str]] = {}  # stream -> strangers past stranger_record_max
+        self.not_recorded: dict[str, dict[str, int]] = {}  # stream -> stranger -> samples counted only
         self.drain_end: str | None = None  # how the drain after the stop ended
         self.drain_waited_for: dict[str, str] = {}  # what was still unfinished when it ended
         self._state_ns = -(2**62)
@@ -307,10 +315,21 @@ class RecorderNode(Node):
         counts = self.samples
         by_publisher = self.received.setdefault(stream, {})
         max_rows = self.config.max_batch_rows
+        muted = self._muted.setdefault(stream, set())
+        cap = self.config.stranger_record_max
 
         def on_sample(sample):
+            if muted and sample.publisher in muted:
+                skipped = self.not_recorded.setdefault(stream, {})
+                skipped[sample.publisher] = skipped.get(sample.publisher, 0) + 1
+                return
             counts[stream] += 1
-            by_publisher[sample.publisher] = by_publisher.get(sample.publisher, 0) + 1
+            n = by_publisher.get(sample.publisher, 0) + 1
+            by_publisher[sample.publisher] = n
+            if n == cap and self._is_stranger(sample.publisher):
+                muted.add(sample.publisher)
+                log.warning("%s from %s, not a service of this trial: %d sample(s) recorded, the rest only counted",
+                            stream, sample.publisher, n)
             seq = sample.seq
             prev = last.get(sample.publisher)
             if prev is not None and seq == prev + 1:
@@ -326,6 +345,11 @@ class RecorderNode(Node):
                 self.work_s += time.perf_counter() - t0
 
         return on_sample
+
+    def _is_stranger(self, publisher: str) -> bool:
+        """A publisher the trial does not know: presence is watched, its token was never seen, and
+        it is not the conductor (whose ends come without a token)."""
+        return self._presence_known and publisher not in self._present and publisher != CONDUCTOR
 
     def _link_callback(self, link: str, stream: str):
         """Sequence gaps of ``stream`` through ``link``, counted from the first sample this bus
@@ -539,7 +563,7 @@ class RecorderNode(Node):
             for publisher, seq in self.gaps.last.get(stream, {}).items():
                 if (publisher, stream) not in self.ends:
                     why = " (left)" if publisher in self._gone else ""
-                    if self._presence_known and publisher not in self._present and publisher != CONDUCTOR:
+                    if self._is_stranger(publisher):
                         why = " (not a service of the trial)"  # a stranger: nothing to wait for
                     waiting[f"{publisher} {stream}"] = "no end marker" + why
         for (publisher, stream), sent in self.ends.items():
@@ -663,6 +687,8 @@ class RecorderNode(Node):
             "drain_end": self.drain_end,
             "drain_waited_for": dict(self.drain_waited_for),
             "ends": {f"{p} {s}": n for (p, s), n in sorted(self.ends.items())},
+            # a stranger's samples beyond stranger_record_max, per stream and publisher: counted, not recorded
+            "not_recorded": {s: dict(p) for s, p in self.not_recorded.items()},
             "acked": sorted(self.acked),
             # per stream and publisher, what the accounting needs (ddteleop/accounting.py)
             "streams": self.stream_stats(),
