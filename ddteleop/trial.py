@@ -75,10 +75,10 @@ class Conductor(Node):
         self.liveness = LivenessWatch(live.silence_s, live.check_period_s,
                                       {s: live.silence_s_of(s) for s in wire.HEARTBEAT_SERVICES})
         self.expected: tuple[str, ...] = ()  # services watched from the start even if never heard
+        self._run_queue = RunQueueWait()
         # (service, window_s) -> the share of the window its process waited for a CPU, or None:
         # from /proc for the services on this machine (their heartbeats say which); a test may replace it
-        self.cpu_wait_share = self._run_queue_share
-        self._run_queue = RunQueueWait()
+        self.cpu_wait_share = self._run_queue.share
         self._host_key = local_host_key()
         self.local_pids: dict[str, int] = {}  # the watched services whose /proc this process can read
         self.starved_s: dict[str, float] = {}  # the longest silence excused as starvation, per service
@@ -96,6 +96,8 @@ class Conductor(Node):
 
     def start(self):
         self.start_ns = self.bus.now_ns()
+        for service in self.expected:
+            self.liveness.watch(service)
         self.trial_pub.put({"state": "run", "condition": self.config.trial.condition, "reason": "start"})
 
     def _on_master(self, sample):
@@ -143,23 +145,16 @@ class Conductor(Node):
             self.round_trip_ms.append((sample.recv_ns - t) / 1e6)
 
     def _on_heartbeat(self, sample):
-        # the arrival stamp, taken where the sample reached this process: a conductor whose own loop
-        # is behind must not see the others as silent
         service = sample.stream.split("/", 1)[0]
-        self.liveness.heard(service, sample.recv_ns)
+        self.liveness.heard(service)
         self._run_queue.forget(service)
         f = sample.fields
         if f["pid"] and f["host"] and f["host"] == self._host_key:
             self.local_pids[service] = f["pid"]
 
-    def _run_queue_share(self, service: str, window_s: float) -> float | None:
-        return self._run_queue.share(service, window_s)
-
     def _check_liveness(self, now_ns):
         if self.start_ns is None or self._stopping:
             return
-        for service in self.expected:
-            self.liveness.watch(service, self.start_ns)
         found = self.liveness.check(now_ns)
         # once a silence is half way to a hang, look at how its process is scheduled
         half_ns = self.liveness_config.silence_s * 5e8
@@ -183,10 +178,11 @@ class Conductor(Node):
         self.failure["also_silent_s"] = others
 
     def _starved(self, service: str, silent_s: float) -> bool:
-        """Silent because the scheduler gave it no CPU (not for longer than ``starved_max_s``)."""
-        if self.cpu_wait_share is None or silent_s >= self.liveness_config.starved_max_s:
+        """Silent because the scheduler gave it no CPU (not for longer than ``starved_max_s``); the
+        whole medium's silence (``ALL``) is never that: no one process is behind it."""
+        if service == ALL or self.cpu_wait_share is None or silent_s >= self.liveness_config.starved_max_s:
             return False
-        share = self.cpu_wait_share("router" if service == ALL else service, silent_s)
+        share = self.cpu_wait_share(service, silent_s)
         if share is None or share < STARVED_SHARE:
             return False
         if silent_s > self.starved_s.get(service, 0.0):

@@ -19,9 +19,9 @@ MS = 1_000_000
 CHECK_MS = 50
 
 
-def beat_all(watch, services, t_ns):
+def beat_all(watch, services):
     for s in services:
-        watch.heard(s, t_ns)
+        watch.heard(s)
 
 
 def test_regular_beats_are_never_a_hang_and_a_silent_service_is_named_after_its_silence():
@@ -30,7 +30,7 @@ def test_regular_beats_are_never_a_hang_and_a_silent_service_is_named_after_its_
     found = []
     for k in range(1, 200):
         t = k * CHECK_MS * MS
-        beat_all(watch, services if k < 100 else services[:2], t - 7 * MS)  # the recorder stops at 5 s
+        beat_all(watch, services if k < 100 else services[:2])  # the recorder stops at 5 s
         found = watch.check(t)
         if found:
             break
@@ -38,7 +38,7 @@ def test_regular_beats_are_never_a_hang_and_a_silent_service_is_named_after_its_
     assert found[0][0] == "recorder"
     assert 0.5 <= found[0][1] <= 0.5 + CHECK_MS / 1e3
     assert k in (109, 110)  # 10 checks of 50 ms after its last beat
-    watch.heard("recorder", k * CHECK_MS * MS)
+    watch.heard("recorder")
     assert watch.check((k + 1) * CHECK_MS * MS) == []  # heard again: its silence starts over
     assert watch.stats()["services"]["recorder"]["beats"] == 100
 
@@ -51,21 +51,21 @@ def test_a_whole_host_stall_is_not_a_hang_of_whoever_beats_last_after_it():
     t = 0
     for k in range(1, 20):
         t = k * CHECK_MS * MS
-        beat_all(watch, services, t)
+        beat_all(watch, services)
         assert watch.check(t) == []
     t += 2000 * MS
-    watch.heard("master", t - MS)
+    watch.heard("master")
     assert watch.check(t) == []
     for k in range(1, 5):  # the recorder is back 30 ms later
         t += CHECK_MS * MS
-        beat_all(watch, services if k > 1 else ("master",), t - 20 * MS)
+        beat_all(watch, services if k > 1 else ("master",))
         assert watch.check(t) == []
     assert watch.stats()["services"]["recorder"]["max_silence_s"] <= 3 * CHECK_MS / 1e3
 
 
 def test_silence_of_everyone_while_the_watcher_runs_on_time_is_the_medium():
     watch = LivenessWatch(silence_s=0.5, check_period_s=CHECK_MS / 1e3)
-    beat_all(watch, ("master", "slave"), 0)
+    beat_all(watch, ("master", "slave"))
     assert watch.check(0) == []
     found = []
     for k in range(1, 20):
@@ -77,10 +77,10 @@ def test_silence_of_everyone_while_the_watcher_runs_on_time_is_the_medium():
 
 def test_an_expected_service_that_never_beats_is_hung():
     watch = LivenessWatch(silence_s=0.5, check_period_s=CHECK_MS / 1e3)
-    watch.watch("assist", 0)
+    watch.watch("assist")
     assert watch.check(0) == []
     for k in range(1, 12):
-        watch.heard("master", k * CHECK_MS * MS)
+        watch.heard("master")
         found = watch.check(k * CHECK_MS * MS)
         if found:
             break
@@ -150,10 +150,10 @@ def test_the_recorder_is_given_its_own_longer_silence():
     watch = LivenessWatch(live.silence_s, CHECK_MS / 1e3, {"recorder": live.recorder_silence_s})
     found = []
     for k in range(1, 100):
-        watch.heard("master", k * CHECK_MS * MS)
+        watch.heard("master")
         found = watch.check(k * CHECK_MS * MS)
         if k == 1:
-            watch.watch("recorder", 0)
+            watch.watch("recorder")
         if found:
             break
     assert found[0][0] == "recorder" and live.recorder_silence_s <= found[0][1] < live.recorder_silence_s + 0.1

@@ -91,7 +91,6 @@ class LivenessWatch:
             require_positive(f"silence_s of {service}", v)
         self._silence_ns_of = {service: int(v * 1e9) for service, v in (silence_s_of or {}).items()}
         self._step_max_ns = int(MAX_STEP * check_period_s * 1e9)
-        self.heard_ns: dict[str, int] = {}  # service -> its latest arrival
         self.beats: dict[str, int] = {}
         self.silent_ns: dict[str, int] = {}  # service -> silence counted so far
         self.max_silent_ns: dict[str, int] = {}
@@ -100,18 +99,15 @@ class LivenessWatch:
         self._last_check_ns: int | None = None
         self._heard_since_check: set[str] = set()
 
-    def watch(self, service: str, since_ns: int) -> None:
-        """Watch ``service`` from ``since_ns`` even if it never beats (an expected service)."""
-        self.heard_ns.setdefault(service, since_ns)
+    def watch(self, service: str) -> None:
+        """Watch ``service`` from now on, even if it never beats (an expected service)."""
         self.beats.setdefault(service, 0)
         self.silent_ns.setdefault(service, 0)
         self.max_silent_ns.setdefault(service, 0)
 
-    def heard(self, service: str, t_ns: int) -> None:
-        """A beat (or any sample) of ``service`` arrived at ``t_ns``."""
-        self.watch(service, t_ns)
-        if t_ns > self.heard_ns[service]:
-            self.heard_ns[service] = t_ns
+    def heard(self, service: str) -> None:
+        """A beat (or any sample) of ``service`` arrived: its silence starts over."""
+        self.watch(service)
         self.beats[service] += 1
         self.silent_ns[service] = 0
         self._heard_since_check.add(service)
