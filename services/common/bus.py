@@ -210,6 +210,11 @@ class Timer:
     def cancel(self):
         self.cancelled = True
 
+    @property
+    def due_ns(self) -> int:
+        """In its callback: the deadline of the tick being run (the bus has moved ``next_ns`` on)."""
+        return self.next_ns - self.period_ns
+
     def stats(self) -> dict:
         return {"period_s": self.period_ns / 1e9, "ticks": self.ticks, "late_over_1ms": self.late_over_1ms,
                 "mean_late_ns": self.late_sum_ns / self.ticks if self.ticks else 0.0,

@@ -45,9 +45,8 @@ class Node:
             self._beat_timer = bus.timer(self.heartbeat_period_s, self._beat, name="heartbeat")
 
     def _beat(self, now_ns: int) -> None:
-        timer = self._beat_timer
-        due_ns = timer.next_ns - timer.period_ns  # the bus has already moved it to the next deadline
-        self._beat_pub.put({"tick_late_ms": min(max(0, now_ns - due_ns) / 1e6, wire.TICK_LATE_MAX_MS),
+        late_ms = max(0, now_ns - self._beat_timer.due_ns) / 1e6
+        self._beat_pub.put({"tick_late_ms": min(late_ms, wire.TICK_LATE_MAX_MS),
                             "pid": os.getpid(), "host": _HOST_KEY})
 
     def _on_trial(self, sample) -> None:

@@ -470,6 +470,8 @@ LENGTH = 1e3   # m, arc length along the path
 EVIDENCE = 1e6  # rewards and evidence are dimensionless but must stay bounded
 ENERGY = 1e6  # J, cumulative port energies (services/common/passivity.py): ~2 W for hours stays far below
 
+TICK_LATE_MAX_MS = 1e4  # a loop's lateness beyond 10 s is out of range (it is hung, not late)
+
 HEADER_FIELDS = {
     "schema": Int(SCHEMA_VERSION, SCHEMA_VERSION, "-", "wire schema version"),
     "stream": Text("`<service>/<stream>`; must equal the key's last two parts"),
@@ -527,7 +529,7 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
             "assistance_force_N": _vec2(FORCE, "N", "assistance force in the task frame"),
             "stiffness_N_m": Num(0.0, 1e5, "N/m", "perpendicular stiffness k_perp in use (eq. 10)"),
             "on_path": Bool("outside every obstacle's arc-length zone (on the path, Sec. 5.2)"),
-            "tick_late_ms": Num(0.0, 1e4, "ms", "how late this tick ran after its deadline"),
+            "tick_late_ms": Num(0.0, TICK_LATE_MAX_MS, "ms", "how late this tick ran after its deadline"),
             "feedback_holding": Bool("no fresh slave feedback for feedback_timeout_periods beyond the feedback link's jitter: contact is faded out and not rendered"),
             "assist_holding": Bool("no fresh assist state for assist_timeout_periods: k_perp is held at its last value"),
         }),
@@ -591,9 +593,6 @@ STREAMS: dict[str, StreamSpec] = {s.name: s for s in [
             "reason": Text("why the state changed (free text)"),
         }),
 ]}
-
-
-TICK_LATE_MAX_MS = 1e4  # a loop's lateness beyond 10 s is out of range (it is hung, not late)
 
 
 def _heartbeat(service: str) -> StreamSpec:

@@ -52,7 +52,6 @@ from services.common.task import Task
 from .admittance import Admittance, AdmittanceConfig
 
 ZERO = (0.0, 0.0)
-TICK_LATE_MAX_MS = 1e4  # the wire range of master/state tick_late_ms
 
 
 @dataclass(frozen=True)
