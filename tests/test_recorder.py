@@ -476,20 +476,27 @@ class PresenceBus(MemoryBus):
         self.presence = callback
 
 
-def test_a_stranger_without_an_end_marker_is_not_waited_for():
-    """A publisher whose presence token was never seen (a stranger flooding a key) sends no end
-    marker: after the quiet spell the recorder closes instead of waiting to drain_max_s, and names it."""
+def stranger_trial(rconf, stranger_samples):
+    """A LateTail master, present, beside ``stranger_samples`` of master/state at 1 kHz from a
+    publisher whose presence token never comes; returns (recorder, master, bus) once it ran."""
     late = LateTail(held=0)
-    rconf = RecorderConfig(rrd_path="", enabled=False, drain_quiet_s=0.3, drain_max_s=5.0)
     bus = PresenceBus(SESSION, strict=True)
     rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
     rec.attach(bus)
     bus.presence("master", True)
     late.attach(bus)
     stranger = bus.publisher("intruder", "master/state")
-    for i in range(10):
+    for i in range(stranger_samples):
         bus.call_at(i * 1_000_000 + 500, lambda t: stranger.put(sample_fields("master/state", stranger.seq)))
     bus.run(until_ns=int(10e9))
+    return rec, late, bus
+
+
+def test_a_stranger_without_an_end_marker_is_not_waited_for():
+    """A publisher whose presence token was never seen (a stranger flooding a key) sends no end
+    marker: after the quiet spell the recorder closes instead of waiting to drain_max_s, and names it."""
+    rconf = RecorderConfig(rrd_path="", enabled=False, drain_quiet_s=0.3, drain_max_s=5.0)
+    rec, late, bus = stranger_trial(rconf, 10)
     s = rec.summary()
     assert rec.closed and s["drain_end"] == "quiet"
     assert s["drain_waited_for"] == {"intruder master/state": "no end marker (not a service of the trial)"}
@@ -499,18 +506,9 @@ def test_a_stranger_without_an_end_marker_is_not_waited_for():
 def test_a_strangers_samples_past_stranger_record_max_are_counted_not_recorded(tmp_path):
     """A flood from a publisher the trial does not know costs the recorder no more than its first
     stranger_record_max samples; the trial's own publishers are recorded whole."""
-    late = LateTail(held=0)
     rconf = RecorderConfig(rrd_path=str(tmp_path / "recording.rrd"), drain_quiet_s=0.3, drain_max_s=5.0,
                            stranger_record_max=100)
-    bus = PresenceBus(SESSION, strict=True)
-    rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
-    rec.attach(bus)
-    bus.presence("master", True)
-    late.attach(bus)
-    stranger = bus.publisher("intruder", "master/state")
-    for i in range(400):
-        bus.call_at(i * 1_000_000 + 500, lambda t: stranger.put(sample_fields("master/state", stranger.seq)))
-    bus.run(until_ns=int(10e9))
+    rec, late, bus = stranger_trial(rconf, 400)
     s = rec.summary()
     assert rec.closed
     assert s["streams"]["master/state"]["intruder"]["received"] == 100
