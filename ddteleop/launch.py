@@ -142,9 +142,9 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     ``abort()`` returning a message does the same (the launcher reports a dead child that way, with
     its exit code). A service whose heartbeat stops while its token stays is hung: the trial stops
     for it too (unless it was starved of CPU: ``liveness.RunQueueWait``), and ``kill(service)`` (the
-    launcher's) ends its process at once; ``failure`` in the
-    metrics is a ``liveness.failure_record``. SIGINT/SIGTERM during the trial stop it in order (the ``stop`` sample goes out,
-    the services exit by themselves) and give status 130. ``secure``: the secure profile's
+    launcher's) ends its process at once; ``failure`` in the metrics is a
+    ``liveness.failure_record``. SIGINT/SIGTERM during the trial stop it in order (the ``stop``
+    sample goes out, the services exit by themselves) and give status 130. ``secure``: the secure profile's
     certificate directory; the conductor's session holds the ``conductor`` certificate.
     Returns ``(status, metrics)`` and writes ``out/metrics.json``.
     """
