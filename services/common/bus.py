@@ -459,7 +459,7 @@ class Bus(ABC):
             if seen is None or seq == 0:
                 self._new_sequence(spec.name, publisher, seen)
         else:
-            self._drop_stale(spec.name, publisher, seq, seen)
+            self._drop_reason(spec.name, STALE_SEQ, "from %r: seq %d not above its last, %d", publisher, seq, seen)
             return
         last = subs[-1]
         lost = ()  # links that lost this sample (the loss is keyed on it: the same for each subscription)
@@ -563,21 +563,15 @@ class Bus(ABC):
                        "%s from %r: seq back to 0 after %d (the publisher started again)", stream, publisher, seen)
 
     def _drop_reason(self, stream: str, reason: str, why: str, *args) -> None:
-        """A valid sample not handed on, counted per stream and ``reason``, logged rate-limited."""
+        """A sample not handed on (invalid, or valid but refused), counted per stream and
+        ``reason``, logged rate-limited."""
         per = self._dropped.setdefault(stream, {})
         per[reason] = per.get(reason, 0) + 1
         self._rlog(("drop", stream, reason), logging.WARNING, "dropped a sample on %s (%s) " + why, stream, reason, *args)
 
-    def _drop_stale(self, stream: str, publisher: str, seq: int, seen: int) -> None:
-        per = self._dropped.setdefault(stream, {})
-        per[STALE_SEQ] = per.get(STALE_SEQ, 0) + 1
-        self._rlog(("drop", stream, STALE_SEQ), logging.WARNING,
-                   "dropped a sample on %s from %r: seq %d not above its last, %d", stream, publisher, seq, seen)
-
     def _drop(self, stream: str, exc: wire.WireError) -> None:
-        per = self._dropped.setdefault(stream, {})
-        per[exc.reason] = per.get(exc.reason, 0) + 1
-        self._rlog(("drop", stream, exc.reason), logging.WARNING, "dropped a sample on %s: %s", stream, exc)
+        """An invalid payload: counted under the decoder's reason (``wire.REASONS``)."""
+        self._drop_reason(stream, exc.reason, "%s", exc)
 
     def _callback_failed(self, where: str, exc: Exception) -> None:
         if self.strict:
