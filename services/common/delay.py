@@ -23,7 +23,7 @@ an exception. The rule: a line must hold every sample of its stream that can be 
 the samples of the link's delay and jitter at the fastest stream's rate, plus the backlog a
 receiving process stalled for ``STALL_S`` gets in one burst when it runs again, twice over:
 4,000 items at 0 ms, 4,200 at 100 ms, 5,000 at 500 ms (a 1 kHz stream fills half of it; a line's
-item is ~0.5 KB, so ~2.5 MB at most).
+item is ~0.8 KB, so ~4 MB at most: docs/safety.md, *Bounds*).
 """
 
 from __future__ import annotations
