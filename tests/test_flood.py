@@ -49,11 +49,15 @@ def test_a_strangers_10khz_command_flood_never_drives_the_slave_and_stays_within
     assert set(bus["dropped"]["master/command"]) <= {"second_publisher", "inbox_full"}
     assert slave["node"]["commands_received"] == bus["delivered"]["master/command"] \
         <= master["bus"]["sent"]["master/command"]
-    # the queues held no more than their bounds (the flood never entered the command line)
+    # the flood never entered the command line: ``received`` counts what passed the sole-publisher
+    # check, which comes before the line, and it is no more than the master sent
+    assert bus["received"]["master/command"] <= master["bus"]["sent"]["master/command"]
+    # the queues held no more than their bounds. How many of the master's commands were in flight
+    # at once depends on how long a busy host held the slave's loop, so only the bound is asserted
     assert max(bus["inbox"]["peak"].values()) <= INBOX_MAX == bus["inbox"]["max_per_stream"]
     capacity = line_capacity(LinkConfig(delay_ms=DELAY_MS))
     assert bus["link_bound"]["command"]["capacity"] == capacity
-    assert bus["link_bound"]["command"]["peak"] <= DELAY_MS * 2  # 1 kHz x 50 ms, and the odd late release
+    assert 0 < bus["link_bound"]["command"]["peak"] <= capacity
     for name in SERVICES:
         if name != "recorder":
             assert m["services"][name]["stop_cause"] == "stop", name
