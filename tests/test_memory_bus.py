@@ -209,6 +209,46 @@ def test_a_sole_publisher_subscription_follows_the_first_publisher_alone():
     assert c["link_bound"]["command"]["peak"] <= 4  # the stranger's samples never entered the line
 
 
+def test_a_publisher_no_subscription_follows_is_refused_before_decoding():
+    """Once every subscription of a stream (the slave's one) has refused a second publisher, that
+    publisher's payloads are dropped on their ``publisher`` alone, before decoding: an invalid one
+    of its payloads counts as second_publisher too, and never reaches the decoder's reasons; the
+    driver's samples, valid or not, are decoded and judged as before."""
+    bus = MemoryBus("t", links={"command": LinkConfig(delay_ms=10.0)})
+    sole = []
+    bus.subscribe("master/command", lambda s: sole.append((s.publisher, s.seq)), link="command", sole_publisher=True)
+    nan = msgpack.packb({**msgpack.unpackb(_command("x", 5)), "position_m": [float("nan"), 0.0]})
+    nan_m = msgpack.packb({**msgpack.unpackb(_command("m", 5)), "position_m": [float("nan"), 0.0]})
+    for payload in [_command("m", 0), _command("x", 0), _command("x", 1), nan, _command("m", 1), nan_m,
+                    _command("x", 2), _command("m", 2)]:
+        bus.inject("master/command", payload)
+    bus.run(until_ns=50 * MS)
+    assert sole == [("m", 0), ("m", 1), ("m", 2)]
+    c = bus.counters()
+    assert c["dropped"] == {"master/command": {"second_publisher": 4, "non_finite": 1}}
+    # the first was refused by the subscription after decoding; the next three on their publisher
+    assert c["refused"] == {"master/command": {"x": 3}}
+    assert c["publishers"] == {"master/command": ["m", "x"]}
+
+
+def test_refuse_drops_a_publishers_samples_on_one_stream_only():
+    bus = MemoryBus("t")
+    got = []
+    bus.subscribe("master/command", lambda s: got.append((s.publisher, s.seq)))
+    bus.subscribe("master/state", lambda s: got.append(("state", s.publisher)))
+    bus.refuse("master/command", "x", "not_recorded")
+    for payload in [_command("x", 0), _command("m", 0), _command("x", 1)]:
+        bus.inject("master/command", payload)
+    state = wire.encode("master/state", {"publisher": "x", "seq": 0, "t_ns": 0}, wire.example("master/state"))
+    bus.inject("master/state", state)
+    bus.run(until_ns=10 * MS)
+    assert got == [("m", 0), ("state", "x")]
+    c = bus.counters()
+    assert c["dropped"] == {"master/command": {"not_recorded": 2}} and c["refused"] == {"master/command": {"x": 2}}
+    with pytest.raises(wire.WireError):
+        bus.refuse("master/command", "", "not_recorded")
+
+
 def test_publishing_garbage_raises_in_the_publisher_and_sends_nothing():
     bus = MemoryBus("t")
     got = []

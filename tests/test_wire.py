@@ -273,3 +273,22 @@ def test_a_seeded_slice_of_the_wire_fuzzer_finds_nothing_but_wire_errors():
     assert set(r["by_kind"]) == set(KINDS)
     assert r["outcomes"].get("accepted", 0) > 0
     assert len(set(r["outcomes"]) & set(wire.REASONS)) >= 9, r["outcomes"]  # most ways to be wrong are tried
+
+
+def test_peek_publisher_reads_the_publisher_of_every_stream_and_none_of_a_payload_it_cannot_read():
+    for stream in wire.STREAMS:
+        payload = wire.encode(stream, {"publisher": "p-1", "seq": 3, "t_ns": 0}, wire.example(stream))
+        assert wire.peek_publisher(payload) == "p-1", stream
+    good = wire.encode("master/command", {"publisher": "p", "seq": 0, "t_ns": 0}, wire.example("master/command"))
+    as_map = msgpack.unpackb(good)
+    late_publisher = {**{f"k{i}": i for i in range(10)}, **as_map}  # the publisher past the keys peeked
+    for payload in [b"", b"\xc1", good[:20], msgpack.packb([1, 2]), msgpack.packb({**as_map, "publisher": 7}),
+                    msgpack.packb({k: v for k, v in as_map.items() if k != "publisher"}),
+                    msgpack.packb(late_publisher), b"\x81" + b"\xa9publisher" + b"\xdb" + b"\xff" * 8,
+                    good + b"\x00" * wire.MAX_PAYLOAD_BYTES]:
+        assert wire.peek_publisher(payload) is None, payload[:40]
+    rng = np.random.default_rng(0)
+    for _ in range(2000):  # never raises on bytes around a valid one
+        cut = good[: rng.integers(0, len(good))] + rng.bytes(int(rng.integers(0, 8)))
+        found = wire.peek_publisher(cut)
+        assert found is None or type(found) is str

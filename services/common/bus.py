@@ -18,6 +18,7 @@ goes on, because one bug must not take down the robot link).
                                               # LINK_FULL: a delay line at its bound (per subscription),
                                               # SECOND_PUBLISHER: refused by a sole_publisher subscription,
                                               # INBOX_FULL (Zenoh bus): the inbox at its bound
+     "refused":     {stream: {publisher: n}}, # of those, the samples dropped before decoding (Bus.refuse)
      "publishers":  {stream: [name, ...]},    # who was heard on each stream, in order: a second
                                               # one on a stream is logged as an event
      "restarts":    {stream: {publisher: n}}, # seq back to 0: the publisher started again
@@ -258,6 +259,8 @@ class Bus(ABC):
         self._sent: dict[str, int] = {}
         self._ends_published = False
         self._dropped: dict[str, dict[str, int]] = {}
+        self._refused: dict[str, dict[str, str]] = {}  # stream -> publisher -> drop reason (refuse())
+        self._refused_n: dict[str, dict[str, int]] = {}  # stream -> publisher -> samples refused
         self._last_seq: dict[tuple[str, str], int] = {}  # (stream, publisher) -> last seq accepted
         self._publishers_heard: dict[str, list[str]] = {}
         self._restarts: dict[str, dict[str, int]] = {}
@@ -302,7 +305,8 @@ class Bus(ABC):
 
         ``sole_publisher``: only the samples of one publisher (what drives a robot follows one
         master): the one named, or with ``True`` the first this subscription hears; any other's are
-        dropped as ``SECOND_PUBLISHER`` before the link, counted and logged. A restart of that
+        dropped as ``SECOND_PUBLISHER`` before the link, counted and logged (once no subscription
+        of the stream follows that publisher, before decoding: ``refuse``). A restart of that
         publisher (seq 0 again) is still it."""
         key = wire.key(self.session, stream)
         line = None
@@ -361,6 +365,7 @@ class Bus(ABC):
             "received": received,
             "delivered": delivered,
             "dropped": {k: dict(v) for k, v in self._dropped.items()},
+            "refused": {k: dict(v) for k, v in self._refused_n.items()},
             "link_dropped": dict(self._link_dropped),
             "publishers": {k: list(v) for k, v in self._publishers_heard.items()},
             "restarts": {k: dict(v) for k, v in self._restarts.items()},
@@ -435,8 +440,26 @@ class Bus(ABC):
     def _push(self, t_ns, fn, arg) -> None:
         heapq.heappush(self._events, (t_ns, next(self._counter), fn, arg))
 
+    def refuse(self, stream: str, publisher: str, reason: str) -> None:
+        """From now on drop every sample of ``publisher`` on ``stream`` as ``reason``, before it is
+        decoded (a payload's publisher is read first: ``wire.peek_publisher``) or handed on; counted
+        in ``dropped`` under ``reason`` and per publisher in ``refused``. What a flood of a known
+        stranger costs a receiver is then mostly Zenoh's part."""
+        self._refused.setdefault(stream, {})[wire.check_publisher(publisher)] = reason
+
+    def _refused_sample(self, stream: str, publisher: str, reason: str) -> None:
+        per = self._refused_n.setdefault(stream, {})
+        per[publisher] = per.get(publisher, 0) + 1
+        self._drop_reason(stream, reason, "from %r: refused before decoding", publisher)
+
     def _receive(self, stream: str, subs: list, payload, recv_ns: int) -> None:
         """A payload arrived on ``stream`` at ``recv_ns``: validate once, then hand it on (``_fan``)."""
+        refused = self._refused.get(stream)
+        if refused:
+            publisher = wire.peek_publisher(payload)
+            if publisher in refused:
+                self._refused_sample(stream, publisher, refused[publisher])
+                return
         try:
             _, publisher, seq, t_ns, fields = wire.decode_sample(stream, payload)
         except wire.WireError as exc:
@@ -453,6 +476,10 @@ class Bus(ABC):
         one sees."""
         spec, subs, head, fields = arg
         publisher, seq, t_ns = head
+        refused = self._refused.get(spec.name)
+        if refused and publisher in refused:  # the memory bus's samples come here undecoded
+            self._refused_sample(spec.name, publisher, refused[publisher])
+            return
         seen = self._last_seq.get((spec.name, publisher))
         if seen is None or seq > seen or seq == 0:
             self._last_seq[(spec.name, publisher)] = seq
@@ -463,6 +490,7 @@ class Bus(ABC):
             return
         last = subs[-1]
         lost = ()  # links that lost this sample (the loss is keyed on it: the same for each subscription)
+        followed_by_none = 0  # sole_publisher subscriptions that refused it
         for sub in subs:
             # copies are made before any callback can touch the original, which goes to the last
             if sub.sole:
@@ -471,6 +499,9 @@ class Bus(ABC):
                 elif publisher != sub.driver:
                     self._drop_reason(spec.name, SECOND_PUBLISHER, "from %r: its subscriber follows %r alone",
                                       publisher, sub.driver)
+                    followed_by_none += 1
+                    if followed_by_none == len(subs):  # no subscription here will ever take its samples
+                        self.refuse(spec.name, publisher, SECOND_PUBLISHER)
                     continue
             f = fields if sub is last else spec.copy_fields(fields)
             sub.received += 1

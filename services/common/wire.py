@@ -704,7 +704,7 @@ def encode(stream: str, header: dict, fields: dict) -> bytes:
     spec = STREAMS.get(stream)
     if spec is None:
         raise WireError("stream_mismatch", f"unknown stream {stream!r}")
-    publisher = _check_publisher(_to_python(header.get("publisher")))
+    publisher = check_publisher(_to_python(header.get("publisher")))
     seq = HEADER_FIELDS["seq"].coerce("seq", header.get("seq"))
     t_ns = HEADER_FIELDS["t_ns"].coerce("t_ns", header.get("t_ns"))
     return encode_fields(spec, publisher, seq, t_ns, fields)
@@ -777,6 +777,30 @@ def decode(expected_stream: str | None, payload) -> tuple[dict, dict]:
     return header, fields
 
 
+def peek_publisher(payload) -> str | None:
+    """The ``publisher`` of a payload, read without decoding the rest (a bus refuses a known
+    stranger's samples for about a fifth of a decode's cost), or ``None`` if it cannot be read
+    that far: such a payload is left to ``decode_sample`` to refuse with its reason."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        return None
+    unpacker = msgpack.Unpacker(max_buffer_size=len(payload) or 1, **_UNPACK_LIMITS)
+    try:
+        unpacker.feed(payload)
+        for _ in range(min(unpacker.read_map_header(), _PEEK_KEYS_MAX)):
+            if unpacker.unpack() == "publisher":
+                publisher = unpacker.unpack()
+                return publisher if type(publisher) is str else None
+            unpacker.skip()
+    except (ValueError, TypeError, msgpack.UnpackException, msgpack.OutOfData):
+        return None
+    return None
+
+
+# the header's keys come first from every encoder here (encode_fields); a payload that puts them
+# further than this is decoded in full instead
+_PEEK_KEYS_MAX = 8
+
+
 def decode_sample(expected_stream: str | None, payload) -> tuple[str, str, int, int, dict]:
     """``decode`` as the buses use it: ``(stream, publisher, seq, t_ns, fields)``, no header dict."""
     if len(payload) > MAX_PAYLOAD_BYTES:
@@ -806,7 +830,7 @@ def decode_sample(expected_stream: str | None, payload) -> tuple[str, str, int, 
         raise WireError("unknown_field", f"{stream}: {', '.join(sorted(msg.keys() - spec.keys))}")
     publisher = msg.pop("publisher")
     if type(publisher) is not str or not 0 < len(publisher) <= MAX_NAME_LEN:
-        publisher = _check_publisher(publisher)
+        publisher = check_publisher(publisher)
     seq = _header_int("seq", msg.pop("seq"))
     t_ns = _header_int("t_ns", msg.pop("t_ns"))
     del msg["schema"], msg["stream"]
@@ -822,7 +846,8 @@ def _header_int(name: str, v) -> int:
     return HEADER_FIELDS[name].check(name, v)
 
 
-def _check_publisher(v) -> str:
+def check_publisher(v) -> str:
+    """A header's ``publisher``: a str of 1..MAX_NAME_LEN chars, or ``WireError``."""
     if type(v) is not str:
         raise WireError("type", f"publisher: expected a str, got {type(v).__name__}")
     if not 0 < len(v) <= MAX_NAME_LEN:

@@ -43,6 +43,8 @@ log = logging.getLogger("ddteleop.recorder")
 APPLICATION_ID = "ddteleop"
 # which configured link each delayed stream travels to its subscribers (the recorder sees it before)
 CONDUCTOR = wire.STREAMS["launcher/trial"].publisher  # the trial's conductor: no presence token, but its ends come
+# the drop reason of a stranger's samples past ``stranger_record_max`` (the bus refuses them)
+NOT_RECORDED = "not_recorded"
 STREAM_LINKS = {"master/command": ("command",), "slave/feedback": ("feedback", "video")}
 
 
@@ -193,8 +195,6 @@ class RecorderNode(Node):
         self._presence_known = False
         self._gone: set[str] = set()  # services whose presence token vanished
         self._present: set[str] = set()  # services whose presence token was ever seen
-        self._muted: dict[str, set[str]] = {}  # stream -> strangers past stranger_record_max
-        self.not_recorded: dict[str, dict[str, int]] = {}  # stream -> stranger -> samples counted only
         self.drain_end: str | None = None  # how the drain after the stop ended
         self.drain_waited_for: dict[str, str] = {}  # what was still unfinished when it ended
         self._state_ns = -(2**62)
@@ -315,19 +315,15 @@ class RecorderNode(Node):
         counts = self.samples
         by_publisher = self.received.setdefault(stream, {})
         max_rows = self.config.max_batch_rows
-        muted = self._muted.setdefault(stream, set())
         cap = self.config.stranger_record_max
 
         def on_sample(sample):
-            if muted and sample.publisher in muted:
-                skipped = self.not_recorded.setdefault(stream, {})
-                skipped[sample.publisher] = skipped.get(sample.publisher, 0) + 1
-                return
             counts[stream] += 1
             n = by_publisher.get(sample.publisher, 0) + 1
             by_publisher[sample.publisher] = n
             if n == cap and self._is_stranger(sample.publisher):
-                muted.add(sample.publisher)
+                # the bus drops the rest before decoding them: a flood costs this loop little
+                self.bus.refuse(stream, sample.publisher, NOT_RECORDED)
                 log.warning("%s from %s, not a service of this trial: %d sample(s) recorded, the rest only counted",
                             stream, sample.publisher, n)
             seq = sample.seq
@@ -345,6 +341,10 @@ class RecorderNode(Node):
                 self.work_s += time.perf_counter() - t0
 
         return on_sample
+
+    def not_recorded(self) -> dict:
+        """``{stream: {stranger: n}}``: the samples past ``stranger_record_max``, counted by the bus."""
+        return self.bus.counters().get("refused", {}) if self.bus is not None else {}
 
     def _is_stranger(self, publisher: str) -> bool:
         """A publisher the trial does not know: presence is watched, its token was never seen, and
@@ -688,7 +688,7 @@ class RecorderNode(Node):
             "drain_waited_for": dict(self.drain_waited_for),
             "ends": {f"{p} {s}": n for (p, s), n in sorted(self.ends.items())},
             # a stranger's samples beyond stranger_record_max, per stream and publisher: counted, not recorded
-            "not_recorded": {s: dict(p) for s, p in self.not_recorded.items()},
+            "not_recorded": self.not_recorded(),
             "acked": sorted(self.acked),
             # per stream and publisher, what the accounting needs (ddteleop/accounting.py)
             "streams": self.stream_stats(),
