@@ -21,7 +21,7 @@ from pathlib import Path
 
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
-from services.common.liveness import failure_record
+from services.common.liveness import ROUTER, failure_record
 from services.common.orphans import die_with_parent, stop_processes
 from services.common.process import END_ACK_MAX_S
 
@@ -132,7 +132,7 @@ def _read_summaries(summaries: Path, services, wait_s: float = 0.0) -> dict:
 
 def conduct(config, out: Path, router: str, services, *, presence_timeout_s: float, abort=None,
             bus_factory=None, exited=None, kill=None, realtime_priority: int | None = None,
-            zenoh_mode: str = "client", secure: str | None = None) -> tuple[int, dict]:
+            zenoh_mode: str = "client", secure: str | None = None, router_pid: int | None = None) -> tuple[int, dict]:
     """Run one trial with services that are already starting (by the launcher or by compose).
 
     Waits for every service's liveliness token, runs the ``Conductor``, ends the trial, then waits
@@ -142,7 +142,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     ``abort()`` returning a message does the same (the launcher reports a dead child that way, with
     its exit code). A service whose heartbeat stops while its token stays is hung: the trial stops
     for it too (unless it was starved of CPU: ``liveness.RunQueueWait``), and ``kill(service)`` (the
-    launcher's) ends its process at once; ``failure`` in the metrics is a
+    launcher's) ends its process at once. The router is watched by its answers to an admin-space
+    probe (``router_pid``: its process, if ours); ``failure`` in the metrics is a
     ``liveness.failure_record``. SIGINT/SIGTERM during the trial stop it in order (the ``stop``
     sample goes out, the services exit by themselves) and give status 130. ``secure``: the secure profile's
     certificate directory; the conductor's session holds the ``conductor`` certificate.
@@ -223,6 +224,9 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
                 conductor.fail(**why)
 
         bus.watch_presence(on_presence)
+        bus.watch_router(conductor.heard_router, conductor.liveness_config.heartbeat_period_s)
+        if router_pid is not None:  # so a router silent for want of CPU is excused like a service
+            conductor.local_pids[ROUTER] = router_pid
         bus.timer(0.1, watch)
         waited = wait_for_presence(bus, services, timeout_s=presence_timeout_s, abort=lambda: bool(abort and abort()))
         log.info("all of %s present after %.2f s", ", ".join(services), waited)
@@ -444,7 +448,7 @@ def launch(args) -> int:
         children.watch()
         status, _ = conduct(config, out, args.router, services, presence_timeout_s=args.presence_timeout, abort=abort,
                             exited=lambda: dict(children.exited_at), kill=children.kill, realtime_priority=rt,
-                            zenoh_mode=zenoh_mode, secure=secure)
+                            zenoh_mode=zenoh_mode, secure=secure, router_pid=router.pid)
     except (ChildDied, TimeoutError) as exc:
         what = "interrupted (Ctrl-C) before the trial started" if interrupted["flag"] else str(exc)
         print(f"ddteleop launch: {what}", file=sys.stderr)

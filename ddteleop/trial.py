@@ -21,7 +21,7 @@ import numpy as np
 
 from services.common import wire
 from services.common.host_noise import describe as describe_host_noise
-from services.common.liveness import (ALL, STARVED_SHARE, LivenessConfig, LivenessWatch, RunQueueWait,
+from services.common.liveness import (ALL, ROUTER, STARVED_SHARE, LivenessConfig, LivenessWatch, RunQueueWait,
                                       failure_record, local_host_key)
 from services.common.node import Node
 
@@ -152,6 +152,12 @@ class Conductor(Node):
         if f["pid"] and f["host"] and f["host"] == self._host_key:
             self.local_pids[service] = f["pid"]
 
+    def heard_router(self):
+        """The trial's Zenoh router answered (``ZenohBus.watch_router``): watched like a service's
+        heartbeat from its first answer on, so a router that never answers (another make of
+        router, its admin space off) is never called hung."""
+        self.liveness.heard(ROUTER)
+
     def _check_liveness(self, now_ns):
         if self.start_ns is None or self._stopping:
             return
@@ -167,7 +173,11 @@ class Conductor(Node):
         service, silent_s = silent[0]
         if service == ALL:
             self.fail("router", f"every service fell silent for {silent_s:.2f} s (the router or the network)",
-                      "router", silent_s)
+                      ROUTER, silent_s)
+            return
+        if service == ROUTER:  # peer mode: the samples still flow between the peers, the router is stopped
+            self.fail("router", f"the router stopped answering for {silent_s:.2f} s while the services were heard",
+                      ROUTER, silent_s)
             return
         # whoever else is quiet, though not yet for its own limit: a receiver that stopped can hold
         # its publishers up (Zenoh's blocking congestion control), and the cause is then that one
@@ -377,7 +387,8 @@ def run_memory_trial(config, *, task=None, nodes=None, extra=(), wire_bytes=True
     with ``attach(bus)`` (a recorder, a test's intruder). ``wire_bytes=False`` hands samples on
     without the msgpack bytes (same samples, validated the same; see ``MemoryBus``): the study's
     trials. ``task`` is the trial's ``Task`` (default: ``config.task()``, read from ``trial.task_file``);
-    ``conductor`` a ``Conductor`` of it set up beforehand (default: a new one).
+    ``conductor`` a ``Conductor`` of it set up beforehand (default: a new one, which excuses no
+    silence as CPU starvation).
     Returns ``(conductor, nodes, bus)``; ``conductor.metrics()`` gives what ``metrics.json`` holds.
     """
     from services.common.memory_bus import MemoryBus
@@ -385,7 +396,11 @@ def run_memory_trial(config, *, task=None, nodes=None, extra=(), wire_bytes=True
     task = task if task is not None else config.task()
     bus = MemoryBus(session=config.trial.session, links=config.links, wire_bytes=wire_bytes)
     nodes = nodes if nodes is not None else build_nodes(config, task)
-    conductor = conductor if conductor is not None else Conductor(config, task)
+    if conductor is None:
+        conductor = Conductor(config, task)
+        # a silence here is on the virtual clock, which no CPU wait of this process explains: a hang
+        # is a hang however busy the host (an excuse read from /proc would depend on the load)
+        conductor.cpu_wait_share = None
     for node in list(nodes) + list(extra):
         node.attach(bus)
     conductor.attach(bus)

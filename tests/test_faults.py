@@ -64,3 +64,13 @@ def test_a_stopped_router_silences_a_client_mode_trial_and_is_named(tmp_path):
     check_common(cell)
     d = cell["detected"]
     assert d["kind"] == "router" and d["detected_after_s"] >= LIVE.silence_s, d
+
+
+def test_a_stopped_router_in_peer_mode_is_named_though_the_samples_still_flow(tmp_path):
+    """In peer mode the services exchange samples directly: only the router's silence to the
+    conductor's admin-space probe tells that it stopped."""
+    cell = run_fault("stop", "router", DELAY_MS, tmp_path / "stop-router-peer", at_s=2.0, stop_s=2.0)
+    check_common(cell)
+    d = cell["detected"]
+    assert d["kind"] == "router" and d["service"] == "router" and "stopped answering" in d["message"], d
+    assert d["detected_after_s"] >= LIVE.silence_s, d

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from .config import ConfigError, require_positive
 
 ALL = "*"  # check()'s name for "every watched service at once"
+ROUTER = "router"  # the trial's Zenoh router: watched by its answers to the conductor's probe, not by a beat
 STARVED_SHARE = 0.25  # of a silence spent runnable but waiting for a CPU: the scheduler's doing, not a hang
 MAX_STEP = 2  # check periods one check may add to a silence (a late check does not count its lateness)
 

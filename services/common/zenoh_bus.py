@@ -60,7 +60,7 @@ import zenoh
 
 from . import wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
-from .config import ConfigError, require_int
+from .config import ConfigError, require_int, require_positive
 from .delay import STREAM_RATE_HZ
 from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
@@ -107,6 +107,9 @@ def set_realtime(priority: int) -> bool:
         return False
 
 
+# every router's admin-space root (zenoh_config enables it read-only on ours): watch_router's question
+ROUTER_PROBE_KEY = "@/*/router"
+ROUTER_PROBE_TIMEOUT_PERIODS = 4  # a query outstanding longer is abandoned (a stopped router's)
 ZENOH_THREAD_PREFIXES = ("app-", "tx-", "rx-", "net-", "acc-")  # the names of Zenoh's runtime threads
 
 
@@ -310,6 +313,29 @@ class ZenohBus(Bus):
 
         self._watchers.append(self.zenoh.liveliness().declare_subscriber(
             wire.presence_key(self.session, "*"), on_token, history=True))
+
+    def watch_router(self, callback, period_s: float) -> None:
+        """``callback()`` on the loop thread for every answer of a Zenoh router to the admin-space
+        query ``ROUTER_PROBE_KEY``, asked every ``period_s`` on this bus's clock. A router answers
+        from its own threads, so a stopped one falls silent though the peers' direct links still
+        carry every sample (peer mode) and its sessions stay open until their lease ends."""
+        require_positive("period_s", period_s)
+        zsession = self.zenoh
+
+        def on_reply(reply):  # a Zenoh thread
+            if reply.ok is not None:
+                self._dispatch(self._router_answered, (callback,))
+
+        def ask(now_ns):
+            zsession.get(ROUTER_PROBE_KEY, on_reply, timeout=period_s * ROUTER_PROBE_TIMEOUT_PERIODS)
+
+        self.timer(period_s, ask, name="router_probe")
+
+    def _router_answered(self, callback) -> None:
+        try:
+            callback()
+        except Exception as exc:  # noqa: BLE001
+            self._callback_failed("router_probe", exc)
 
     def _presence_changed(self, callback, service: str, alive: bool) -> None:
         (self.present.add if alive else self.present.discard)(service)

@@ -135,6 +135,9 @@ def build_config(settings: ZenohSettings, env=None) -> zenoh.Config:
         conf.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))  # unless a file set one
     if json.loads(conf.get_json(_BLOCK_KEY)) == ZENOH_DEFAULT_BLOCK_MAX_US:
         conf.insert_json5(_BLOCK_KEY, str(BLOCK_MAX_US))  # likewise
+    if mode == "router":
+        # read-only admin space: the conductor asks it whether the router's loop runs (ROUTER_PROBE_KEY)
+        conf.insert_json5("adminspace", '{"enabled": true, "permissions": {"read": true, "write": false}}')
     if settings.secure:
         from .zenoh_secure import apply_secure
 
