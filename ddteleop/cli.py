@@ -202,7 +202,7 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
                    help="where the launcher's router listens (default tcp/127.0.0.1:7447, tls/ under --secure)")
     add_secure_arg(p)
     p.add_argument("--out", required=True, metavar="DIR", help="results directory (metrics.json, recording.rrd)")
-    p.add_argument("--connect", dest="viewer_url", metavar="URL", help="also stream the recording to a running Rerun viewer")
+    p.add_argument("--viewer-url", metavar="URL", help="also stream the recording to a running Rerun viewer")
     p.add_argument("--no-recorder", action="store_true", help="run without the Rerun recorder")
     p.add_argument("--presence-timeout", type=float, default=120.0, help="seconds to wait for every service (a loaded machine starts them slowly)")
     p.add_argument("--realtime-priority", type=int, default=10, metavar="N",

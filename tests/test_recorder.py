@@ -324,7 +324,8 @@ def test_from_args_builds_the_trial_recorder(tmp_path, monkeypatch):
     add_recorder_args(parser)
     args = parser.parse_args(["--rrd", str(tmp_path / "r.rrd"), "--no-scene", "--min-batch-rows", "50",
                               "--drain-s", "0"])
-    config = load_config(None, ['trial.session="clitest"', "links.delay_ms=15.0"])
+    config = load_config(None, ['trial.session="clitest"', "links.delay_ms=15.0", 'trial.condition="Ha"',
+                                "trial.subject=4", "trial.seed=9"])
     node = RecorderNode.from_args(config, config.task(), args)
     assert node.session == "clitest" and node.config.min_batch_rows == 50 and node.config.enabled
     assert node.links["command"].delay_ms == 15.0 and callable(node.scene)
@@ -335,6 +336,12 @@ def test_from_args_builds_the_trial_recorder(tmp_path, monkeypatch):
     rrd = Recording(tmp_path / "r.rrd")
     assert "ddteleop/clitest/scene/obstacles" in rrd.entities()
     assert rrd.row_counts()["ddteleop/clitest/recorder/injected_delay_ms/command"] >= 1
+    # the trial's recording properties, which tell one recording from another in the viewer
+    props = rrd.properties()
+    assert {k: props[k] for k in ("session", "condition", "subject", "seed", "command_delay_ms",
+                                  "feedback_loss")} == {"session": "clitest", "condition": "Ha", "subject": 4,
+                                                        "seed": 9, "command_delay_ms": 15.0, "feedback_loss": 0.0}
+    assert props["recording_id"] == node.recording_id
     monkeypatch.setenv("RERUN", "off")
     assert not RecorderNode.from_args(config, config.task(), args).config.enabled
 

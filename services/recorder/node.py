@@ -45,6 +45,7 @@ APPLICATION_ID = "ddteleop"
 CONDUCTOR = wire.STREAMS["launcher/trial"].publisher  # the trial's conductor: no presence token, but its ends come
 # the drop reason of a stranger's samples past ``stranger_record_max`` (the bus refuses them)
 NOT_RECORDED = "not_recorded"
+TRIAL_PROPERTY = "trial"  # the recording property (rr.send_property) of trial_properties()
 STREAM_LINKS = {"master/command": ("command",), "slave/feedback": ("feedback", "video")}
 
 
@@ -286,8 +287,19 @@ class RecorderNode(Node):
             self.scene = self.scene()
         rec.send_blueprint(layout.blueprint(self.session, self.task, self.scene), make_active=True, make_default=True)
         rec.send_recording_name(f"ddteleop {self.session}")
+        rec.send_property(TRIAL_PROPERTY, rr.AnyValues(**self.trial_properties()))
         self.rec = rec
         self._log_static()
+
+    def trial_properties(self) -> dict:
+        """What tells this trial's recording from another's in the viewer (its recording
+        properties): the session, the condition, subject and seed, each link's delay, jitter and loss."""
+        props = {"session": self.session, "recording_id": self.recording_id}
+        props.update({k: v for k, v in self.trial_info.items() if isinstance(v, (str, int, float))})
+        for name, link in self.links.items():
+            for field in ("delay_ms", "jitter_ms", "loss"):
+                props[f"{name}_{field}"] = float(getattr(link, field))
+        return props
 
     def _log_static(self) -> None:
         rr, rec = self._rr, self.rec

@@ -9,7 +9,7 @@
 - ``columns(stream)``: one stream as numpy arrays (``t_ns``, ``seq``, ``publisher``, ``recv_ns`` and
   every field: numbers as float arrays, vectors as ``(n, k)`` arrays, text as object arrays), rows
   in send order; the replay command reads ``master/state`` and ``assist/state`` this way;
-- ``blueprints``, ``recording_ids``, ``sessions()``.
+- ``blueprints``, ``recording_ids``, ``sessions()``, ``properties()`` (the trial's recording properties).
 """
 
 from __future__ import annotations
@@ -52,6 +52,15 @@ class Recording:
         """Temporal rows per entity (static rows are not samples)."""
         return {e: sum(c.num_rows for c in chunks) for e, chunks in sorted(self._chunks.items())
                 if e.startswith(prefix)}
+
+    def properties(self, name: str = "trial") -> dict:
+        """A recording property (``rr.send_property``) as ``{field: value}``, ``{}`` if absent."""
+        out = {}
+        for chunk in self._static.get(f"__properties/{name}", []):
+            for column, values in chunk.to_record_batch().to_pydict().items():
+                if column != "rerun.controls.RowId" and values and values[-1]:
+                    out[column] = values[-1][0]
+        return out
 
     def sessions(self) -> list[str]:
         return sorted({e.split("/")[1] for e in self.entities() if e.startswith(f"{wire.KEY_PREFIX}/") and e.count("/") >= 1})
