@@ -253,7 +253,29 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p = sub.add_parser("certs", help="make the secure profile's certificate authority and certificates")
     add_certs_args(p)
     p.set_defaults(func=lambda a: __import__("ddteleop.certs", fromlist=["main"]).main(a))
+    p = sub.add_parser("schema", help="the wire schema: markdown (docs/wire.md), or JSON Schema with --json")
+    p.add_argument("--json", action="store_true", help="JSON Schema (draft 2020-12), for clients in other languages")
+    p.add_argument("--out", metavar="FILE", help="write it here (default: standard output)")
+    p.set_defaults(func=cmd_schema)
     return parser
+
+
+def cmd_schema(args) -> int:
+    from services.common import wire
+
+    if args.json:
+        import json
+
+        from services.common.wire_schema import json_schema
+
+        text = json.dumps(json_schema(), indent=2) + "\n"
+    else:
+        text = wire.wire_markdown()
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 def main(argv=None) -> int:
