@@ -278,6 +278,25 @@ def cmd_schema(args) -> int:
     return 0
 
 
+# the modules of pyproject.toml's extras (module: (extra, distribution)); the core is zenoh, numpy
+# and msgpack (tests/test_install.py holds this to pyproject.toml)
+EXTRA_OF_MODULE = {
+    "pybullet": ("sim", "pybullet"),
+    "rerun": ("record", "rerun-sdk"),
+    "pyarrow": ("record", "pyarrow"),
+    "scipy": ("study", "scipy"),
+    "statsmodels": ("study", "statsmodels"),
+    "dtaidistance": ("study", "dtaidistance"),
+    "matplotlib": ("study", "matplotlib"),
+    "tqdm": ("study", "tqdm"),
+    "distributed": ("study", "distributed"),
+    "dask": ("study", "distributed"),
+    "bokeh": ("study", "bokeh"),
+    "pandas": ("study", "pandas"),
+    "cryptography": ("certs", "cryptography"),
+}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if [a for a in argv if a not in ("-v", "--verbose")][:1] == ["probe"]:
@@ -291,6 +310,13 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"ddteleop: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        extra = EXTRA_OF_MODULE.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"ddteleop {args.command}: needs {exc.name}, which the [{extra[0]}] extra installs "
+              f"(pip install 'ddteleop[{extra[0]}]', or '.[all]' from a clone)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

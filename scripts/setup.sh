@@ -18,6 +18,6 @@ fi
 stamp=.venv/.ddteleop-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -e '.[test]'
+  .venv/bin/python -m pip install --quiet -e '.[all,test]'
   touch "$stamp"
 fi
