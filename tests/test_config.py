@@ -53,6 +53,12 @@ def test_toml_file_and_overrides(tmp_path):
     ('trial.condition="XX"', "trial.condition"),
     ("admittance.no_such_thing=1", "admittance.no_such_thing"),
     ("nosection.x=1", "nosection"),
+    # a value of the wrong kind, from a file or a flag
+    ("trial.session=5", "trial.session"),
+    ('trial.laps="two"', "trial.laps"),
+    ("trial.subject=true", "trial.subject"),
+    ("master.render_contact_force=1", "master.render_contact_force"),
+    ("dd.mu=[1, 2]", "dd.mu"),
 ])
 def test_impossible_values_name_the_parameter(override, parameter):
     with pytest.raises(ConfigError) as exc:

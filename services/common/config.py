@@ -84,6 +84,22 @@ def _set_nested(tree: dict, dotted: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+# a field's kind, from its default (a file or --set gives TOML values: strings, numbers, bools, lists)
+_KINDS = ((bool, "a boolean (true or false)"), (str, "a string"), (int, "an integer"), (float, "a number"),
+          (tuple, "a list"))
+
+
+def _require_kind_of(parameter: str, value, default) -> None:
+    """``value`` of the kind of ``default``, or ``ConfigError`` naming the parameter: a wrong type
+    in a file or a flag is the user's mistake to be told of, not a TypeError deep in a service."""
+    for kind, described in _KINDS:
+        if type(default) is kind:
+            ok = type(value) is kind or (kind is float and type(value) is int)
+            if not ok:
+                raise ConfigError(parameter, f"must be {described}, got {value!r}")
+            return
+
+
 def build(cls, values: Mapping[str, Any] | None, section: str):
     """Build dataclass ``cls`` from ``values``; unknown keys are an error naming ``section.key``."""
     values = dict(values or {})
@@ -99,6 +115,7 @@ def build(cls, values: Mapping[str, Any] | None, section: str):
             value = float(value)
         if isinstance(value, list):
             value = tuple(value)
+        _require_kind_of(f"{section}.{name}", value, default)
         kwargs[name] = value
     try:
         return cls(**kwargs)
