@@ -19,6 +19,7 @@ import threading
 import time
 from pathlib import Path
 
+from services.common import signals
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
 from services.common.liveness import ROUTER, failure_record
@@ -341,7 +342,7 @@ def cmd_conduct(args) -> int:
     def on_signal(signum, frame):
         signalled.append(signal.Signals(signum).name)
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    restore = signals.install(on_signal)
     try:
         status, _ = conduct(config, Path(args.out), router_endpoint(args), services,
                             presence_timeout_s=args.presence_timeout,
@@ -353,8 +354,7 @@ def cmd_conduct(args) -> int:
         print(f"ddteleop conduct: interrupted ({signalled[0]}) before the trial started", file=sys.stderr)
         return 130
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore()
     return status
 
 
@@ -421,8 +421,7 @@ def launch(args) -> int:
     if rt is not None and not 1 <= rt <= 99:  # before any process starts, as every other bad parameter
         raise ConfigError("realtime_priority", f"must be in [1, 99], or 0 for normal priority; got {rt}")
     zenoh_mode = getattr(args, "zenoh_mode", None) or "peer"
-    old_int = signal.signal(signal.SIGINT, on_signal)
-    old_term = signal.signal(signal.SIGTERM, on_signal)
+    restore = signals.install(on_signal)
     status = 1
     try:
         rt_argv = ["--realtime-priority", str(rt)] if rt else []
@@ -458,8 +457,7 @@ def launch(args) -> int:
             print(f"ddteleop launch: {name} died ({_exit_text(code)}); last lines of {children.log_dir / name}.log:\n"
                   f"{children.tail(name)}", file=sys.stderr)
         children.stop_all()
-        signal.signal(signal.SIGINT, old_int)
-        signal.signal(signal.SIGTERM, old_term)
+        restore()
     if interrupted["flag"] or status == 130:
         return 130
     return status

@@ -19,13 +19,14 @@ import json
 import os
 import signal
 import sys
-import threading
 import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Iterator
+
+from services.common import signals
 
 LOOPBACK = "127.0.0.1"
 # what decides a trial's numbers: this source (the services, and the modules that configure, run
@@ -147,14 +148,8 @@ def sigint_interrupts() -> Iterator[None]:
     SIGINT ignored, as are all their children: there, a runner's client would wait for its trials
     whatever SIGINT it was sent. Only the main thread can set a handler; elsewhere nothing changes.
     """
-    if threading.current_thread() is not threading.main_thread():
+    with signals.handled(signal.default_int_handler, (signal.SIGINT,)):
         yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def close_client(client, timeout_s: float = CLOSE_TIMEOUT_S) -> None:

@@ -32,9 +32,9 @@ import logging
 import math
 import os
 import signal
-import threading
 from pathlib import Path
 
+from . import signals
 from .bus import LINKS, LinkConfig
 from .config import ConfigError
 from .zenoh_config import MODES, settings_from_args
@@ -127,7 +127,7 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
         if holder:
             holder[0].stop(early[0])
 
-    restore = _install(on_signal)  # the bus's loop installs its own while it runs, then ours is back
+    restore = signals.install(on_signal)  # the bus's loop installs its own while it runs, then ours is back
     try:
         spin = getattr(args, "spin_us", None)
         bus = ZenohBus(session, links, settings=settings_from_args(args, identity=node.name),
@@ -163,17 +163,6 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
     finally:
         restore()
     return 0
-
-
-def _install(handler):
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore():
-        for s, h in old.items():
-            signal.signal(s, h)
-    return restore
 
 
 def _write_summary(path, node, bus, session, end_ack=None) -> None:

@@ -58,7 +58,7 @@ import time
 
 import zenoh
 
-from . import wire
+from . import signals, wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
 from .config import ConfigError, require_int, require_positive
 from .delay import STREAM_RATE_HZ
@@ -492,18 +492,7 @@ class ZenohBus(Bus):
                     pass
 
     def _install_signal_handlers(self):
-        if threading.current_thread() is not threading.main_thread():
-            return lambda: None
-
-        def handler(signum, frame):
-            self.stop(signal.Signals(signum).name)
-
-        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-
-        def restore():
-            for s, h in old.items():
-                signal.signal(s, h)
-        return restore
+        return signals.install(lambda signum, frame: self.stop(signal.Signals(signum).name))
 
     # ------------------------------------------------------------------ shutdown
     def close(self) -> None:
@@ -545,31 +534,18 @@ def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str 
     conf = build_config(ZenohSettings(mode="router", connect=connect, listen=listen, config_file=config_file,
                                       secure=secure, identity="router" if secure else None))
     done = threading.Event()
-
-    def handler(signum, frame):
-        done.set()
-
-    old = {}
-    if threading.current_thread() is threading.main_thread():  # before open: no signal is missed
-        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with signals.handled(lambda signum, frame: done.set()):  # set before open: no signal is missed
         router = open_session(conf)
-    except ConnectionError:
-        for s, h in old.items():
-            signal.signal(s, h)
-        raise
-    log.info("router listening on %s", ", ".join(listen))
-    print(f"ddteleop router listening on {', '.join(listen)}" + (" (secure profile)" if secure else "")
-          + (f", connecting to {', '.join(connect)}" if connect else ""), flush=True)
-    try:
-        if ready is not None:
-            ready()
-        while not done.wait(0.5):
-            pass
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        router.close()
+        log.info("router listening on %s", ", ".join(listen))
+        print(f"ddteleop router listening on {', '.join(listen)}" + (" (secure profile)" if secure else "")
+              + (f", connecting to {', '.join(connect)}" if connect else ""), flush=True)
+        try:
+            if ready is not None:
+                ready()
+            while not done.wait(0.5):
+                pass
+        finally:
+            router.close()
     return 0
 
 
