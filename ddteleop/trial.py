@@ -24,6 +24,7 @@ from services.common.host_noise import describe as describe_host_noise
 from services.common.liveness import (ALL, ROUTER, STARVED_SHARE, LivenessConfig, LivenessWatch, RunQueueWait,
                                       failure_record, local_host_key)
 from services.common.node import Node
+from services.common.plain import plain
 
 log = logging.getLogger("ddteleop.trial")
 
@@ -426,19 +427,7 @@ def full_metrics(conductor, node_summaries: dict, counters: dict, config, wall_s
 
 def write_metrics(path: Path, metrics: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(metrics), indent=2, allow_nan=True) + "\n")
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    return v
+    path.write_text(json.dumps(plain(metrics), indent=2, allow_nan=True) + "\n")
 
 
 def summary_text(metrics: dict) -> str:

@@ -92,3 +92,24 @@ def test_a_subject_is_the_same_person_whatever_the_trial_seed():
     c = load_config(overrides=["trial.subject=3", "trial.population_seed=5"]).subject_params()
     assert a == b
     assert a != c
+
+
+def test_plain_makes_json_of_what_metrics_summaries_and_configs_hold():
+    import dataclasses
+    import json
+    import math
+
+    import numpy as np
+
+    from services.common.plain import plain
+
+    @dataclasses.dataclass
+    class Part:
+        gains: tuple = (1.0, 2)
+        name: str = "x"
+
+    got = plain({"part": Part(), 3: np.float64(0.5), "arr": np.arange(3), "n": np.int64(7), "nan": math.nan,
+                 "nested": [(1, np.bool_(True))], "other": object})
+    assert got["part"] == {"gains": [1.0, 2], "name": "x"} and got["3"] == 0.5 and got["arr"] == [0, 1, 2]
+    assert type(got["n"]) is int and got["nested"] == [[1, True]] and got["other"] == repr(object)
+    assert math.isnan(got["nan"]) and math.isnan(json.loads(json.dumps(got))["nan"])

@@ -144,10 +144,6 @@ def load_tree(path: str | Path | None = None, overrides: list[str] | tuple[str, 
 
 def to_dict(obj) -> dict:
     """A dataclass config as plain data (tuples as lists), for metrics.json and recordings."""
-    def plain(v):
-        if dataclasses.is_dataclass(v):
-            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
-        if isinstance(v, (tuple, list)):
-            return [plain(x) for x in v]
-        return v
+    from .plain import plain
+
     return plain(obj)

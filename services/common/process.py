@@ -29,13 +29,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
 import signal
 from pathlib import Path
 
 from . import signals
 from .bus import LINKS, LinkConfig
+from .plain import plain
 from .config import ConfigError
 from .zenoh_config import MODES, settings_from_args
 
@@ -180,14 +180,6 @@ def _write_summary(path, node, bus, session, end_ack=None) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, default=_plain) + "\n")
+    tmp.write_text(json.dumps(plain(doc), indent=2) + "\n")
     tmp.replace(path)  # a reader never sees half a file
 
-
-def _plain(v):
-    """JSON for numpy scalars/arrays and anything else a summary may hold."""
-    if hasattr(v, "tolist"):
-        return v.tolist()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return repr(v)
