@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ddteleop import calibration
 from ddteleop import stats as st
 
 TRIAL_COLUMNS = (
@@ -305,6 +306,8 @@ def write_report(out_dir, rows: Sequence[Mapping], stats: Mapping,
              f"{len(subjects)} subjects x {len(conditions)} conditions ({', '.join(conditions)}), "
              f"{len(rows)} trials; statistics of the paper's Sec. 6 on emulated operators.", ""]
     lines += _verdict_lines(stats)
+    if stats.get("calibration"):
+        lines += calibration.markdown_lines(stats["calibration"])
     lines += ["## Methods", ""] + [f"- {k}: {v}" for k, v in stats["methods"].items()] + [""]
     lines += ["## Measures (Tables 1-4, Figs. 7-9)", ""]
     number = 0

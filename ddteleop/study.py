@@ -24,6 +24,7 @@ import numpy as np
 from services.common.conditions import CONDITIONS
 from services.common.config import ConfigError
 
+from . import calibration
 from .config_args import add_config_args, config_from_args, forwarded_config_argv
 
 # The study records through the conductor only (no recorder): slave/links is display only, so the
@@ -240,6 +241,7 @@ def main(args) -> int:
                     "jobs": jobs, "bus": "zenoh" if args.distributed else "memory",
                     "seed": seed, "subjects": args.subjects, "conditions": conditions,
                     "config": base.as_dict(), "study_overrides": list(STUDY_OVERRIDES)})
+    stats["calibration"] = calibration.score(stats, min(ob.radius_m for ob in base.task().obstacles))
     write_stats(out / "stats.json", stats)
     if args.distributed and responses:
         traces = response_traces(config_path, base_overrides, seed)

@@ -1,0 +1,51 @@
+"""The calibration findings judged against a study's statistics (ddteleop/calibration.py)."""
+
+from ddteleop import calibration
+from ddteleop.calibration import Finding, judge, score
+
+
+def stats_with(posthoc=(), tost=(), medians=None, measure="rms_on_path_m"):
+    return {"measures": {measure: {"posthoc": list(posthoc), "tost": list(tost),
+                                   "descriptives": {c: {"median": m} for c, m in (medians or {}).items()}}}}
+
+
+def row(a, b, z, significant, p=0.01):
+    return {"a": a, "b": b, "z": z, "significant": significant, "p_holm": p if significant else 0.5}
+
+
+def test_a_lower_finding_needs_the_direction_and_the_significance_whichever_way_the_pair_is_stored():
+    finding = Finding("rms_on_path_m", "nP", "<", "Na")
+    assert judge(finding, stats_with([row("nP", "Na", -2.0, True)]), 0.012)["reproduced"] is True
+    assert judge(finding, stats_with([row("Na", "nP", 2.0, True)]), 0.012)["reproduced"] is True
+    wrong_way = judge(finding, stats_with([row("nP", "Na", 2.0, True)]), 0.012)
+    assert wrong_way["reproduced"] is False and wrong_way["emulation"].startswith("nP > Na")
+    assert judge(finding, stats_with([row("nP", "Na", -2.0, False)]), 0.012)["reproduced"] is False
+
+
+def test_no_difference_equivalence_and_size_findings():
+    same = Finding("rms_on_path_m", "In", "=", "Na")
+    assert judge(same, stats_with([row("Na", "In", 1.0, False)]), 0.012)["reproduced"] is True
+    assert judge(same, stats_with([row("Na", "In", 1.0, True)]), 0.012)["reproduced"] is False
+    equivalent = Finding("rms_on_path_m", "In", "~", "Ha")
+    tost = {"a": "Ha", "b": "In", "p_holm": 0.01, "equivalent": True, "margin_rule": "0.5 x pooled SD"}
+    assert judge(equivalent, stats_with(tost=[tost]), 0.012)["reproduced"] is True
+    assert judge(equivalent, stats_with(tost=[{**tost, "equivalent": False}]), 0.012)["reproduced"] is False
+    around = Finding("rms_off_path_m", "Na", "> size")
+    assert judge(around, stats_with(medians={"Na": 0.015}, measure="rms_off_path_m"), 0.012)["reproduced"] is True
+    assert judge(around, stats_with(medians={"Na": 0.010}, measure="rms_off_path_m"), 0.012)["reproduced"] is False
+
+
+def test_what_the_statistics_lack_is_not_judged_and_not_counted():
+    result = score({"measures": {}}, 0.012)
+    assert result["judged"] == 0 and result["reproduced"] == 0 and result["total"] == len(calibration.FINDINGS)
+    lines = calibration.markdown_lines(result)
+    assert lines[0].startswith("## The paper's calibration findings") and len(lines) == 6 + result["total"] + 1
+
+
+def test_every_finding_of_calibration_md_is_there_once():
+    texts = [(f.measure, f.text) for f in calibration.FINDINGS]
+    assert len(texts) == len(set(texts)) == 34
+    # calibration.md's counts: on the path 8 pairs and one equivalence; off it 9 pairs and 5 sizes;
+    # effort 10 pairs and one equivalence
+    by_measure = {m: sum(1 for f in calibration.FINDINGS if f.measure == m) for m in calibration.FAMILIES}
+    assert by_measure == {"rms_on_path_m": 9, "rms_off_path_m": 14, "map_effort_W": 11}
