@@ -331,14 +331,15 @@ SEED = 7
 
 
 class Observer:
-    """A session with the recorder's certificate (or plain) that keeps the slave's tip per
-    ``command_seq`` (the master command it had applied) and the master's latest state."""
+    """A session with the recorder's certificate (or plain) that keeps every ``slave/feedback``
+    (by seq: the tip and the master command it had applied), every ``master/command`` (by seq and
+    send time) and the master's latest state."""
 
     def __init__(self, run, certs):
         kw = {"secure": str(certs), "identity": "recorder"} if certs else {}
         self.zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], **kw))
-        self.tip: dict[int, tuple[float, float]] = {}
-        self.command: dict[int, tuple[float, float]] = {}  # the master's, by seq
+        self.feedback: dict[int, tuple[int, dict]] = {}  # the slave's, seq -> (t_ns, fields)
+        self.commands: dict[tuple[int, int], dict] = {}  # every master/command heard, (seq, t_ns) -> fields
         self.publishers: dict[str, set] = {}
         self.master = None
         self.subs = [self.zs.declare_subscriber(wire.key(run.session, s), self._on)
@@ -347,57 +348,114 @@ class Observer:
     def _on(self, sample):
         stream = str(sample.key_expr).split("/", 2)[2]
         try:
-            _, publisher, seq, _, f = wire.decode_sample(stream, sample.payload.to_bytes())
+            _, publisher, seq, t_ns, f = wire.decode_sample(stream, sample.payload.to_bytes())
         except wire.WireError:
             return
         self.publishers.setdefault(stream, set()).add(publisher)
-        if stream == "slave/feedback" and f["command_seq"] >= 0:
-            self.tip[f["command_seq"]] = tuple(f["position_m"])
+        if stream == "slave/feedback":
+            self.feedback[seq] = (t_ns, f)
         elif stream == "master/state":
-            self.master = f
-        elif stream == "master/command" and publisher == "master":
-            self.command[seq] = tuple(f["position_m"])
+            self.master = (seq, f)
+        elif stream == "master/command":
+            self.commands[(seq, t_ns)] = f
 
     def tracking_m(self):
         """The slave's tip's distance from the master's command it reports applying, per feedback."""
-        return np.array([math.dist(tip, self.command[k]) for k, tip in self.tip.items() if k in self.command])
+        out = []
+        for _, f in self.feedback.values():
+            cmd = self.commands.get((f["command_seq"], f["command_t_ns"]))
+            if cmd is not None:
+                out.append(math.dist(f["position_m"], cmd["position_m"]))
+        return np.array(out)
 
     def close(self):
         self.zs.close()
 
 
-def intrude(run, certs, observer: Observer, sent: dict) -> None:
+def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> None:
     """The operator's certificate in the wrong hands: for INTRUSION_S at 1 kHz, valid commands 10 cm
-    off the path (the master's desired point, 0.1 m across), a ``launcher/trial`` stop, and
-    oversize payloads on every key."""
-    zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], secure=str(certs), identity="operator"))
+    off the path (the master's desired point, 0.1 m across) that claim to be the master's, numbered
+    ahead of its own (so a slave that let them in would follow them and drop the master's as
+    stale), a ``launcher/trial`` stop, and oversize payloads on every key. ``sent["keys"]``: the
+    (seq, t_ns) of every command it sent."""
+    kw = {"secure": str(certs), "identity": "operator"} if certs else {}  # plain: the control, by hand
+    zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], **kw))
     try:
-        head = {"publisher": "intruder", "seq": 0, "t_ns": 0}
+        head = {"publisher": "launcher", "seq": 1, "t_ns": time.time_ns()}
         stop_sample = wire.encode("launcher/trial", head, {**wire.example("launcher/trial"), "state": "stop",
                                                           "reason": "intruder"})
-        zs.put(wire.key(run.session, "launcher/trial"), stop_sample)
+        if stop:  # (the plain control, by hand, leaves it out: there it would end the trial)
+            zs.put(wire.key(run.session, "launcher/trial"), stop_sample)
         for stream in wire.STREAMS:
             for size in (64 * 1024, 1024 * 1024):
                 zs.put(wire.key(run.session, stream), b"\x00" * size)
         sent["oversize"] = 2 * len(wire.STREAMS)
+        sent["keys"] = keys = set()
         t_next = time.monotonic()
         t_end = t_next + INTRUSION_S
-        seq = 0
+        seq = observer.master[0] + 100_000
         while t_next < t_end:
-            m = observer.master
-            x, y = m["desired_position_m"] if m else (0.0, 0.0)
-            vx, vy = m["velocity_m_s"] if m else (1.0, 0.0)
+            _, m = observer.master
+            x, y = m["desired_position_m"]
+            vx, vy = m["velocity_m_s"]
             norm = math.hypot(vx, vy) or 1.0
             target = (x - 0.1 * vy / norm, y + 0.1 * vx / norm)  # 10 cm across the direction of travel
+            t_ns = time.time_ns()
             zs.put(wire.key(run.session, "master/command"),
-                   wire.encode("master/command", {"publisher": "intruder", "seq": seq, "t_ns": time.time_ns()},
+                   wire.encode("master/command", {"publisher": "master", "seq": seq, "t_ns": t_ns},
                                {**wire.example("master/command"), "position_m": target, "velocity_m_s": (0.0, 0.0)}))
+            keys.add((seq, t_ns))
             seq += 1
             t_next += 0.001  # 1 kHz on average: a late put is caught up, not skipped
             time.sleep(max(0.0, t_next - time.monotonic()))
-        sent["commands"] = seq
+        sent["commands"] = len(keys)
     finally:
         zs.close()
+
+
+def replay_slave(observer: Observer, exclude=frozenset()):
+    """The slave of a run without the intruder, fed the same inputs: a fresh ``SlaveNode`` (its core
+    is deterministic) steps once per ``slave/feedback`` the real one published (in seq order),
+    taking at each step the master command the real one reported applying (``command_seq``,
+    ``command_t_ns``), fresh or not as it reported (``holding``). A command in ``exclude`` (the
+    intruder's) is not the master's: the replay keeps the one before. Returns, per step up to the
+    last new command applied (the master's or not), (the real tip, the replayed tip), and how many steps' feedback and
+    applied commands the observer missed (those steps take the previous input)."""
+    from ddteleop.config import flag_overrides, load_config
+    from services.common.bus import Sample
+    from services.common.memory_bus import MemoryBus
+    from services.slave.node import SlaveNode
+
+    config = load_config(None, flag_overrides(condition="nP", seed=SEED))  # the launched trial's
+    node = SlaveNode(config.slave, config.task(), passivity=config.passivity)
+    node.attach(MemoryBus(session=SESSION, links=config.links))
+    node.running = True  # before the first command, as before the run: the arm holds
+    stale_ns = 10**10  # past any hold timeout: a step the real slave held, the replay holds
+    applied, recv_ns, missed = None, 0, {"feedback": 0, "commands": 0}
+    real, replayed, last_new = [], [], 0
+    try:
+        for seq in range(max(observer.feedback) + 1):
+            if seq not in observer.feedback:
+                missed["feedback"] += 1
+                node._step(recv_ns)
+                continue
+            t_ns, f = observer.feedback[seq]
+            key_ = (f["command_seq"], f["command_t_ns"])
+            if key_[0] >= 0 and key_ != applied:
+                applied, last_new = key_, len(real)
+                cmd = observer.commands.get(key_)
+                if cmd is None or key_ in exclude:
+                    missed["commands"] += cmd is None
+                else:
+                    recv_ns = t_ns
+                    node._on_command(Sample(wire.key(SESSION, "master/command"), "master/command", "master",
+                                            key_[0], key_[1], recv_ns, cmd))
+            node._step(recv_ns + (stale_ns if f["holding"] else 0))
+            real.append(f["position_m"])
+            replayed.append(node.sim.feedback.position_m.tolist())
+    finally:
+        node.close()
+    return np.array(real[: last_new + 1]), np.array(replayed[: last_new + 1]), missed
 
 
 def trial(tmp_path, name, certs=None, mode="peer", intruder=False):
@@ -461,22 +519,24 @@ def test_a_secure_trial_has_the_metrics_of_a_plain_one(secure_baseline, tmp_path
 
 
 @pytest.mark.parametrize("mode", ["peer", "client"])
-def test_an_intruder_with_the_operator_certificate_moves_nothing(secure_baseline, certs, tmp_path, mode):
+def test_an_intruder_with_the_operator_certificate_moves_nothing(certs, tmp_path, mode):
     m, obs, sent = trial(tmp_path, "intruded", certs, mode=mode, intruder=True)
-    _, base_obs, _ = secure_baseline
     assert sent["commands"] == INTRUSION_S * 1000 and sent["oversize"] == 2 * len(wire.STREAMS)
-    track, base = obs.tracking_m(), base_obs.tracking_m()
-    print(f"\n{mode}: {sent['commands']} intruder commands 10 cm off the path; the slave's tip to the "
-          f"master's command: max {track.max() * 1e3:.2f} mm over {len(track)} feedback samples of "
-          f"{len(obs.tip)} (without the intruder {base.max() * 1e3:.2f} mm)")
     # the intruder's stop did not end the trial, and none of its samples was heard by anyone
     assert m["failure"] is None and m["end_reason"].startswith("duration"), m["end_reason"]
-    assert obs.publishers["master/command"] == {"master"}  # the denial, counted by who was heard
+    assert not sent["keys"] & obs.commands.keys(), "an intruder's command got past the access control"
     assert obs.publishers["launcher/trial"] == {"launcher"}
+    assert not any((f["command_seq"], f["command_t_ns"]) in sent["keys"] for _, f in obs.feedback.values())
     for name, s in m["services"].items():  # nor did any oversize payload reach a service's decoder
         assert s["bus"]["dropped"] == {}, (name, s["bus"]["dropped"])
         assert s["stop_cause"] == "stop", name
-    # the slave followed the master alone: 99 % of tips within 2 mm of a run without the intruder's
-    # (the observer, in the intruder's process, hears only part of the feedback while it floods; p99,
-    # not max: a stalled host's late physics step moves a few samples, 2 s of applied intrusion most)
-    assert len(track) > 100 and np.percentile(track, 99) < np.percentile(base, 99) + 0.002
+    # the slave's tip against a run without the intruder with the same inputs: a fresh slave core
+    # fed the master's commands it applied, step by step (two wall-clock runs of one seed do not
+    # take the same inputs: docs/security.md)
+    real, replayed, missed = replay_slave(obs, exclude=sent["keys"])
+    apart = np.linalg.norm(real - replayed, axis=1)
+    print(f"\n{mode}: {sent['commands']} intruder commands 10 cm off the path; the slave's tip against the "
+          f"replay without them: max {apart.max() * 1e3:.4f} mm over {len(apart)} physics steps "
+          f"(feedback missed by the observer: {missed['feedback']}, applied commands missed: {missed['commands']})")
+    assert len(apart) > 0.5 * TRIAL_S * 240  # the steps of the trial, to the last command applied
+    assert apart.max() < 0.002
