@@ -2,6 +2,7 @@
 # By hand, not in CI: build the image and run one whole trial with compose, for real.
 #
 #   bash scripts/compose-smoke.sh                      # the defaults: condition nP, no delay, one lap
+#   bash scripts/compose-smoke.sh --secure             # the same in the secure profile (docs/security.md)
 #   DDTELEOP_CONDITION=Tk DDTELEOP_DELAY_MS=50 DDTELEOP_DURATION=20 bash scripts/compose-smoke.sh
 #   bash scripts/compose-smoke.sh --two-hosts          # docs/deploy.md's multi-host split, on loopback
 #   bash scripts/compose-smoke.sh --two-hosts --plain  # the same without the secure profile
@@ -11,6 +12,7 @@
 # router on its own free port, DDTELEOP_DELAY_MS 50 unless set; b's output goes to <run>/host-b.log.
 # It uses the secure profile as the recipe does (docs/security.md): certificates made by the image's
 # `ddteleop certs` in <run>/certs, DDTELEOP_SECURE=/runs/<run-id>/certs, every endpoint tls/.
+# --secure: the single-host trial in that profile too (it stays plain by default, as on the launcher).
 #
 # Builds with `docker-compose build` (or `docker compose` v2; COMPOSE="docker compose" to choose),
 # runs `up --abort-on-container-exit --exit-code-from conductor` under its own project name, on a
@@ -27,8 +29,9 @@ secure=0
 for arg in "$@"; do
   case "$arg" in
     --two-hosts) two_hosts=1; secure=1 ;;
+    --secure) secure=1 ;;
     --plain) plain=1 ;;
-    *) echo "usage: bash scripts/compose-smoke.sh [--two-hosts [--plain]]" >&2; exit 2 ;;
+    *) echo "usage: bash scripts/compose-smoke.sh [--secure | --two-hosts [--plain]]" >&2; exit 2 ;;
   esac
 done
 [ "${plain:-0}" = 1 ] && secure=0
