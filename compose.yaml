@@ -45,6 +45,9 @@ x-ddteleop: &ddteleop
     # the secure profile (docs/security.md): a certificate directory inside the container, e.g.
     # /runs/certs (ddteleop certs); then DDTELEOP_ROUTER must be tls/...; empty: plain tcp/
     DDTELEOP_SECURE: "${DDTELEOP_SECURE:-}"
+    # secure only: the router counts the access control's denials into this file; the conductor
+    # reads <out>/logs/router-audit.json into metrics.json (compose-smoke.sh sets it)
+    DDTELEOP_AUDIT_OUT: "${DDTELEOP_AUDIT_OUT:-}"
     DDTELEOP_RUN_ID: "${DDTELEOP_RUN_ID:-compose}"
 
 # a trial's service: its container outlives the process until compose stops the stack

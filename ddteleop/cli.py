@@ -51,7 +51,7 @@ def cmd_router(args) -> int:
     if args.realtime_priority:  # before the session opens: Zenoh's threads inherit it
         set_realtime(args.realtime_priority)
     connect = args.connect or [e.strip() for e in (args.connect_env or "").split(",") if e.strip()]
-    return run_router(args.listen, connect_endpoints=connect, secure=args.secure) or 0
+    return run_router(args.listen, connect_endpoints=connect, secure=args.secure, audit_out=args.audit_out) or 0
 
 
 def cmd_trial(args) -> int:
@@ -183,6 +183,10 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--realtime-priority", type=int, default=None, metavar="N",
                    help="SCHED_FIFO priority N (1-99) for the router's threads, if the OS allows it")
     add_secure_arg(p)
+    p.add_argument("--audit-out", metavar="FILE", default=_env("AUDIT_OUT"),
+                   help="under --secure: count the access control's denials (from Zenoh's trace log of it) "
+                        "into FILE, JSON; the launcher and compose-smoke.sh give DIR/logs/router-audit.json, "
+                        "which the conductor puts in metrics.json (docs/security.md) [DDTELEOP_AUDIT_OUT]")
     p.set_defaults(func=cmd_router, connect_env=_env("ROUTER_CONNECT"))  # a --connect given wins
 
     from services.common.process import add_common_args

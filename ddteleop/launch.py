@@ -36,6 +36,7 @@ MAX_HOST_EXCUSE_S = 20.0  # ... plus what the host's own lateness excuses (allow
 RECORDER_GRACE_S = 20.0  # the recorder also flushes and closes recording.rrd
 TOKEN_CHECK_NS = 100_000_000  # after a token's loss, look for the process's exit this often ...
 REAP_WAIT_NS = 2_000_000_000  # ... for this long, before blaming the token alone
+ROUTER_AUDIT = "router-audit.json"  # in logs/: the secure router's denial counts (services/common/zenoh_audit.py)
 SUMMARY_WAIT_S = 2.0  # a summary is written before the token goes; allow for a slow file system
 REALTIME_SERVICES = ("master", "operator", "slave")  # the 1 kHz loops and the physics (--realtime-priority)
 class Children:
@@ -292,6 +293,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
         bus.close()
     metrics["bus"] = "zenoh"
     metrics["zenoh"] = {"mode": zenoh_mode, "peer_links_max": peer_links[0], "secure": bool(secure)}
+    if secure:
+        metrics["zenoh"]["router_denials"] = _router_denials(out / "logs" / ROUTER_AUDIT)
     metrics["exit_delay_s"] = exit_delays  # process exit (launcher) or token loss (compose), after the stop
     metrics["exit_measured_by"] = "process exit" if exited else "presence token loss"
     metrics["token_gone_s"] = token_delays
@@ -319,6 +322,15 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     print(f"wrote {out / 'metrics.json'}" + (f" and {out / 'recording.rrd'} (open it: rerun {out / 'recording.rrd'})"
                                              if "recorder" in services else ""))
     return 0, metrics
+
+
+def _router_denials(path: Path) -> dict | None:
+    """The secure router's access-control denials (``ddteleop router --audit-out``, written every
+    0.5 s while it runs), or None if it wrote none (a router not started so, or on another host)."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def cmd_conduct(args) -> int:
@@ -423,7 +435,8 @@ def launch(args) -> int:
     try:
         rt_argv = ["--realtime-priority", str(rt)] if rt else []
         secure_argv = ["--secure", str(Path(secure).resolve())] if secure else []
-        router = children.start("router", py + ["router", "--listen", args.router] + rt_argv + secure_argv)
+        audit_argv = ["--audit-out", str(summaries / ROUTER_AUDIT)] if secure else []
+        router = children.start("router", py + ["router", "--listen", args.router] + rt_argv + secure_argv + audit_argv)
         wait_port(port, router, 10.0, host=host)
         # the recorder first, and present before anyone else starts: the operator and the slave
         # publish from their start (zero force, holding feedback), and the recording must hold

@@ -83,6 +83,7 @@ if [ "$secure" = 1 ]; then
   # made inside the image, as the containers' user: they can read their keys
   "${compose[@]}" run --rm --no-deps --entrypoint ddteleop router certs "/runs/$DDTELEOP_RUN_ID/certs" >&2
   export DDTELEOP_SECURE=/runs/$DDTELEOP_RUN_ID/certs
+  export DDTELEOP_AUDIT_OUT=/runs/$DDTELEOP_RUN_ID/logs/router-audit.json  # the conductor reads it
   say "secure profile: certificates in $run/certs"
 fi
 
@@ -106,6 +107,7 @@ else
   say "host a: router $router_a; host b: router $router_b linked to $router_a; delay $DDTELEOP_DELAY_MS ms"
   # host b, the slave side: its router connects to host a's; the slave's container exits with it
   COMPOSE_PROJECT_NAME=$project-b DDTELEOP_ROUTER=$router_b DDTELEOP_ROUTER_CONNECT=$router_a DDTELEOP_LINGER=0 \
+    DDTELEOP_AUDIT_OUT=${DDTELEOP_AUDIT_OUT:+/runs/$DDTELEOP_RUN_ID/logs/router-b-audit.json} \
     "${compose[@]}" up --abort-on-container-exit --exit-code-from slave router slave >"$run/host-b.log" 2>&1 &
   host_b=$!
   # host a, the master side, and the trial
@@ -133,6 +135,11 @@ if [ -s "$run/metrics.json" ]; then
 import json, sys
 m = json.load(open(sys.argv[1]))
 loop, meas = m.get("loop", {}), m.get("measures", {})
+z = m.get("zenoh") or {}
+if z.get("secure"):
+    d = z.get("router_denials")
+    print(f"compose-smoke: secure profile; the router's access-control denials: "
+          f"{d['denied'] if d else 'none written (no DDTELEOP_AUDIT_OUT)'}")
 print(f"compose-smoke: trial: condition {m.get('condition')}, {m.get('duration_s', 0):.1f} s, "
       f"{m.get('laps', 0):.2f} laps ({m.get('end_reason')}); failure: {(m.get('failure') or {}).get('message')}")
 print(f"compose-smoke: master samples {loop.get('master_samples')}, late share {loop.get('late_share')}, "

@@ -34,6 +34,7 @@ from services.common.zenoh_secure import IDENTITIES, MAX_MESSAGE_BYTES, apply_se
 pytestmark = pytest.mark.zenoh
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = "sec"
+BLOCK = zenoh.CongestionControl.BLOCK
 WAIT_S = 10.0  # generous: what must arrive is waited for, never what must not
 
 
@@ -44,11 +45,13 @@ def certs(tmp_path_factory):
     return d
 
 
-def _start_router(certs, log_dir):
+def _start_router(certs, log_dir, audit_out=None):
     port = free_port()
     log = open(log_dir / "router.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "ddteleop.cli", "router", "--secure", str(certs),
-                             "--listen", f"tls/127.0.0.1:{port}"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+                             "--listen", f"tls/127.0.0.1:{port}",
+                             *(["--audit-out", str(audit_out)] if audit_out else [])],
+                            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     log.close()
     return proc, port
 
@@ -287,6 +290,42 @@ def test_oversize_payloads_are_dropped_at_the_transport(sessions, mode):
     assert [n for k, n in heard.got if k == "master/command"] == [wire.MAX_PAYLOAD_BYTES]
 
 
+def test_the_router_counts_each_denial_by_certificate_name(certs, tmp_path):
+    # zenoh_audit reads the router's access-control trace: every denied message counted once, none
+    # of the denials Zenoh computes when it fills a key's cache (the subscriber's declaration here)
+    audit_out = tmp_path / "audit.json"
+    proc, port = _start_router(certs, tmp_path, audit_out)
+    sessions = Sessions(certs, f"tls/127.0.0.1:{port}")
+    try:
+        wait_port(port, proc)
+        heard = Heard(sessions.join("slave", "client"))
+        intruder = sessions.join("operator", "client")
+        wait_route(intruder, heard, "operator/probe")
+        for _ in range(50):
+            intruder.put(key("master/command"), b"evil", congestion_control=BLOCK)
+        for _ in range(5):
+            intruder.delete(key("slave/feedback"), congestion_control=BLOCK)
+        token = intruder.liveliness().declare_token(wire.presence_key(SESSION, "slave"))
+        intruder.put(key("operator/last"), b"ok")
+        heard.wait_for("operator/last")
+        assert heard.keys() == {"operator/probe", "operator/last"}
+        token.undeclare()
+    finally:
+        sessions.close()
+        _stop(proc)
+    audit = json.loads(audit_out.read_text())
+    assert audit["denied"] == {"operator": {"Liveliness Token (ingress)": 1,
+                                            "Delete (ingress)": 5, "Put (ingress)": 50}}, audit
+    assert audit["denied_total"] == 56
+
+
+def test_the_audit_needs_the_secure_profile(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "ddteleop.cli", "router", "--listen", "tcp/127.0.0.1:0",
+                          "--audit-out", str(tmp_path / "a.json")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "--secure" in out.stderr, out
+
+
 def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sessions, tmp_path):
     # signed by our authority, but its name is no identity of the policy: the default, deny, applies
     from cryptography import x509
@@ -376,8 +415,9 @@ def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> No
     """The operator's certificate in the wrong hands: for INTRUSION_S at 1 kHz, valid commands 10 cm
     off the path (the master's desired point, 0.1 m across) that claim to be the master's, numbered
     ahead of its own (so a slave that let them in would follow them and drop the master's as
-    stale), a ``launcher/trial`` stop, and oversize payloads on every key. ``sent["keys"]``: the
-    (seq, t_ns) of every command it sent."""
+    stale), and a ``launcher/trial`` stop, each put waiting for room on its link (so they reach the
+    router), then oversize payloads on every key. ``sent["keys"]``: the (seq, t_ns) of every
+    command it sent."""
     kw = {"secure": str(certs), "identity": "operator"} if certs else {}  # plain: the control, by hand
     zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], **kw))
     try:
@@ -385,11 +425,7 @@ def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> No
         stop_sample = wire.encode("launcher/trial", head, {**wire.example("launcher/trial"), "state": "stop",
                                                           "reason": "intruder"})
         if stop:  # (the plain control, by hand, leaves it out: there it would end the trial)
-            zs.put(wire.key(run.session, "launcher/trial"), stop_sample)
-        for stream in wire.STREAMS:
-            for size in (64 * 1024, 1024 * 1024):
-                zs.put(wire.key(run.session, stream), b"\x00" * size)
-        sent["oversize"] = 2 * len(wire.STREAMS)
+            zs.put(wire.key(run.session, "launcher/trial"), stop_sample, congestion_control=BLOCK)
         sent["keys"] = keys = set()
         t_next = time.monotonic()
         t_end = t_next + INTRUSION_S
@@ -403,12 +439,18 @@ def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> No
             t_ns = time.time_ns()
             zs.put(wire.key(run.session, "master/command"),
                    wire.encode("master/command", {"publisher": "master", "seq": seq, "t_ns": t_ns},
-                               {**wire.example("master/command"), "position_m": target, "velocity_m_s": (0.0, 0.0)}))
+                               {**wire.example("master/command"), "position_m": target, "velocity_m_s": (0.0, 0.0)}),
+                   congestion_control=BLOCK)
             keys.add((seq, t_ns))
             seq += 1
             t_next += 0.001  # 1 kHz on average: a late put is caught up, not skipped
             time.sleep(max(0.0, t_next - time.monotonic()))
         sent["commands"] = len(keys)
+        # last: 12 MiB that the router's transport reads and drops would hold the commands up
+        for stream in wire.STREAMS:
+            for size in (64 * 1024, 1024 * 1024):
+                zs.put(wire.key(run.session, stream), b"\x00" * size)
+        sent["oversize"] = 2 * len(wire.STREAMS)
     finally:
         zs.close()
 
@@ -530,6 +572,13 @@ def test_an_intruder_with_the_operator_certificate_moves_nothing(certs, tmp_path
     for name, s in m["services"].items():  # nor did any oversize payload reach a service's decoder
         assert s["bus"]["dropped"] == {}, (name, s["bus"]["dropped"])
         assert s["stop_cause"] == "stop", name
+    # the router denied them (the intruder is its client in both modes), and nothing of anyone else;
+    # metrics.json has its counts as of then, logs/router-audit.json the final ones
+    denials = m["zenoh"]["router_denials"]["denied"]
+    final = json.loads((tmp_path / "intruded" / "logs" / "router-audit.json").read_text())["denied"]
+    print(f"\n{mode}: the router's denials in metrics.json: {denials}; at its exit: {final}")
+    assert set(denials) == {"operator"} and set(denials["operator"]) == {"Put (ingress)"}, denials
+    assert 0 < denials["operator"]["Put (ingress)"] <= final["operator"]["Put (ingress)"] <= sent["commands"] + 1
     # the slave's tip against a run without the intruder with the same inputs: a fresh slave core
     # fed the master's commands it applied, step by step (two wall-clock runs of one seed do not
     # take the same inputs: docs/security.md)

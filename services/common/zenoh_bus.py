@@ -506,14 +506,19 @@ class ZenohBus(Bus):
 
 
 def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str | None = None, ready=None,
-               secure: str | None = None) -> int:
+               secure: str | None = None, audit_out: str | None = None) -> int:
     """``ddteleop router``: a Zenoh router (multicast scouting off) until SIGINT/SIGTERM.
 
     ``listen_endpoints`` defaults to ``tcp/127.0.0.1:7447`` (``tls/`` under ``secure``, the secure
     profile's certificate directory: the router's own certificate and access control);
     ``connect_endpoints`` are other routers to link to (the two sides of a multi-host trial,
-    docs/deploy.md); ``ready()`` is called once it listens.
+    docs/deploy.md); ``ready()`` is called once it listens. ``audit_out`` (secure only): the
+    access control's denials counted into that JSON file (``zenoh_audit``).
     """
+    from .config import ConfigError
+
+    if audit_out and not secure:
+        raise ConfigError("audit_out", "counts the secure profile's denials: give --secure too")
     listen = tuple(listen_endpoints or (SECURE_ROUTER_ENDPOINT if secure else DEFAULT_ROUTER_ENDPOINT,))
     connect = tuple(connect_endpoints or ())
     conf = build_config(ZenohSettings(mode="router", connect=connect, listen=listen, config_file=config_file,
@@ -526,6 +531,10 @@ def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str 
     old = {}
     if threading.current_thread() is threading.main_thread():  # before open: no signal is missed
         old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    audit = None
+    if audit_out:  # before the session: Zenoh's log is set up once, at its first session
+        from .zenoh_audit import start_audit
+        audit = start_audit(audit_out)
     try:
         router = open_session(conf)
     except ConnectionError:
@@ -544,6 +553,8 @@ def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str 
         for s, h in old.items():
             signal.signal(s, h)
         router.close()
+        if audit is not None:
+            audit.stop()
     return 0
 
 
