@@ -1,0 +1,115 @@
+"""What the secure router's denial count (``--audit-out``, services/common/zenoh_audit.py) costs it.
+
+    .venv/bin/python bench/audit.py [--rounds 3] [--duration 10]
+
+Each round runs a secure router twice, without and then with ``--audit-out``, under the same load:
+a trial's traffic in client mode through the router (``master/state`` and ``master/command`` at
+1 kHz from the master's certificate, ``slave/feedback`` at 240 Hz from the slave's,
+``operator/hand_force`` at 1 kHz from the operator's) to two subscribers of everything (the
+slave's and the recorder's certificates), and an operator-certificate client putting one denied
+command every 10 ms. Prints the router's CPU (from
+/proc) with the audit against without, as a ratio, the lines of log it read per second, and the
+denials it counted against those sent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT, ROOT / "bench"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+import zenoh  # noqa: E402
+
+from ddteleop.certs import make_certs  # noqa: E402
+from ddteleop.ports import free_port, wait_port  # noqa: E402
+from loop import _cpu_s  # noqa: E402
+from services.common.zenoh_config import zenoh_config  # noqa: E402
+
+STREAMS = (("master/state", 1000), ("master/command", 1000), ("slave/feedback", 240), ("operator/hand_force", 1000))
+
+
+def one(certs: Path, out: Path, duration_s: float, audit: bool) -> dict:
+    port = free_port()
+    ep = f"tls/127.0.0.1:{port}"
+    audit_out = out / f"audit-{port}.json"
+    argv = [sys.executable, "-m", "ddteleop.cli", "router", "--secure", str(certs), "--listen", ep]
+    router = subprocess.Popen(argv + (["--audit-out", str(audit_out)] if audit else []), cwd=ROOT,
+                              stdout=subprocess.DEVNULL)
+    sessions = []
+    try:
+        wait_port(port, router, 60.0)
+
+        def join(identity):
+            zs = zenoh.open(zenoh_config(mode="client", connect=[ep], secure=str(certs), identity=identity))
+            sessions.append(zs)
+            return zs
+
+        got = [0]
+        subs = [join(i).declare_subscriber("ddteleop/bench/**", lambda s: got.__setitem__(0, got[0] + 1))
+                for i in ("slave", "recorder")]
+        pubs = {"master": join("master"), "slave": join("slave"), "operator": join("operator")}
+        handles = [(pubs[stream.split("/")[0]].declare_publisher(f"ddteleop/bench/{stream}"), 1.0 / hz)
+                   for stream, hz in STREAMS]
+        intruder = join("operator")
+        time.sleep(1.0)
+        payload = b"\x00" * 200
+        cpu0, t0 = _cpu_s(router.pid), time.monotonic()
+        due = [t0] * len(handles)
+        denied_sent, next_denied = 0, t0
+        while (now := time.monotonic()) < t0 + duration_s:
+            for i, (pub, period) in enumerate(handles):
+                if now >= due[i]:
+                    pub.put(payload)
+                    due[i] += period
+            if now >= next_denied:
+                intruder.put("ddteleop/bench/master/command", payload)
+                denied_sent += 1
+                next_denied += 0.01
+            time.sleep(max(0.0, min(due + [next_denied]) - time.monotonic()))
+        cpu = _cpu_s(router.pid) - cpu0
+        wall = time.monotonic() - t0
+        assert subs
+    finally:
+        for zs in sessions:
+            zs.close()
+        router.send_signal(signal.SIGINT)
+        router.wait(timeout=30)
+    result = {"router_cpu_share": cpu / wall, "received": got[0], "denied_sent": denied_sent}
+    if audit:
+        counts = json.loads(audit_out.read_text())
+        result.update(lines_per_s=counts["lines"] / wall, denied_counted=counts["denied_total"])
+    return result
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=10.0)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="ddteleop-audit-") as tmp:
+        certs = Path(tmp) / "certs"
+        make_certs(certs)
+        print(f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; {args.rounds} rounds of {args.duration:g} s")
+        for r in range(args.rounds):
+            plain = one(certs, Path(tmp), args.duration, audit=False)
+            audited = one(certs, Path(tmp), args.duration, audit=True)
+            print(f"round {r + 1}: router CPU {plain['router_cpu_share']:.3f} -> {audited['router_cpu_share']:.3f} "
+                  f"of a core (x{audited['router_cpu_share'] / plain['router_cpu_share']:.2f}) with the audit; "
+                  f"{audited['lines_per_s']:.0f} log lines/s read; denials counted {audited['denied_counted']} "
+                  f"of {audited['denied_sent']} sent; load {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
