@@ -5,7 +5,10 @@ join it as clients (every sample through the router, whose access control decide
 (direct TLS links after they meet, so each receiving session's own access control decides). Each
 session holds one identity's certificate, as a service would. What a session must not get is
 checked against what it does get on the same link: an allowed sample sent after the denied ones
-arrives, so the denied ones were not merely late.
+arrives, so the denied ones were not merely late. The router's own count of what it denied
+(``--audit-out``) is checked against what was sent. In the whole-trial intrusion, the slave's tip
+is compared with a replay of its inputs through a fresh slave node (``replay_slave``): the run
+without the intruder, with the same inputs.
 """
 
 from __future__ import annotations
