@@ -15,8 +15,8 @@ puts a pipe under the process's stdout, and counts in a thread the denials per c
 message and flow; every line that is not the access control's goes on to the real stdout, and
 Python's own prints go there directly. A cache fill's lines (the ``caching permissions for `K` ``
 line and the same thread's decisions on ``K`` after it) are not counted: a denial decided while
-Zenoh fills the cache is not told apart from them, so the counts are at least the messages denied,
-and at most one per link and key fewer. ``path`` gets the counts as JSON every ``WRITE_PERIOD_S``
+Zenoh fills the cache is not told apart from them, so a count may fall short of the messages
+denied by at most one per link and key. ``path`` gets the counts as JSON every ``WRITE_PERIOD_S``
 and at ``stop()``.
 """
 
