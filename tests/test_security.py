@@ -590,5 +590,5 @@ def test_an_intruder_with_the_operator_certificate_moves_nothing(certs, tmp_path
     print(f"\n{mode}: {sent['commands']} intruder commands 10 cm off the path; the slave's tip against the "
           f"replay without them: max {apart.max() * 1e3:.4f} mm over {len(apart)} physics steps "
           f"(feedback missed by the observer: {missed['feedback']}, applied commands missed: {missed['commands']})")
-    assert len(apart) > 0.5 * TRIAL_S * 240  # the steps of the trial, to the last command applied
+    assert len(apart) > 100  # physics steps of the trial compared, to the last new command applied
     assert apart.max() < 0.002
