@@ -295,7 +295,8 @@ def test_oversize_payloads_are_dropped_at_the_transport(sessions, mode):
 
 def test_the_router_counts_each_denial_by_certificate_name(certs, tmp_path):
     # zenoh_audit reads the router's access-control trace: every denied message counted once, none
-    # of the denials Zenoh computes when it fills a key's cache (the subscriber's declaration here)
+    # of the denials Zenoh computes when it fills a key's cache (the subscriber's declaration here);
+    # a certificate of no identity's are not in the trace (docs/security.md, "What stays open")
     audit_out = tmp_path / "audit.json"
     proc, port = _start_router(certs, tmp_path, audit_out)
     sessions = Sessions(certs, f"tls/127.0.0.1:{port}")
@@ -309,6 +310,10 @@ def test_the_router_counts_each_denial_by_certificate_name(certs, tmp_path):
         for _ in range(5):
             intruder.delete(key("slave/feedback"), congestion_control=BLOCK)
         token = intruder.liveliness().declare_token(wire.presence_key(SESSION, "slave"))
+        stranger = stranger_session(certs, f"tls/127.0.0.1:{port}", tmp_path)  # matches no subject:
+        sessions.open.append(stranger)  # denied by the default, of which Zenoh logs nothing
+        for _ in range(20):
+            stranger.put(key("master/command"), b"evil", congestion_control=BLOCK)
         intruder.put(key("operator/last"), b"ok")
         heard.wait_for("operator/last")
         assert heard.keys() == {"operator/probe", "operator/last"}
@@ -329,8 +334,8 @@ def test_the_audit_needs_the_secure_profile(tmp_path):
     assert out.returncode == 2 and "--secure" in out.stderr, out
 
 
-def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sessions, tmp_path):
-    # signed by our authority, but its name is no identity of the policy: the default, deny, applies
+def stranger_session(certs, router: str, tmp_path):
+    """A client session with a certificate of our authority whose name is no identity of the policy."""
     from cryptography import x509
     from cryptography.hazmat.primitives import serialization
 
@@ -341,15 +346,18 @@ def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sess
     key_, cert = _make_leaf("stranger", ca_key, ca_cert, ["127.0.0.1", "localhost"], 1)
     d = tmp_path / "stranger"
     d.mkdir()
-    for name in ("ca.pem",):
-        (d / name).write_bytes((certs / name).read_bytes())
     (d / "stranger.key").write_bytes(_key_pem(key_))
     (d / "stranger.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    conf = zenoh_config(mode="client", connect=[sessions.router])
+    conf = zenoh_config(mode="client", connect=[router])
     conf.insert_json5("transport/link/tls", json.dumps({
-        "root_ca_certificate": str(d / "ca.pem"), "connect_certificate": str(d / "stranger.pem"),
+        "root_ca_certificate": str(certs / "ca.pem"), "connect_certificate": str(d / "stranger.pem"),
         "connect_private_key": str(d / "stranger.key"), "enable_mtls": True}))
-    stranger = zenoh.open(conf)  # the link opens: the certificate is valid
+    return zenoh.open(conf)  # the link opens: the certificate is valid
+
+
+def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sessions, tmp_path):
+    # signed by our authority, but its name is no identity of the policy: the default, deny, applies
+    stranger = stranger_session(certs, sessions.router, tmp_path)
     sessions.open.append(stranger)
     got = Heard(stranger)
     recorder = sessions.join("recorder", "client")
