@@ -515,8 +515,6 @@ def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str 
     docs/deploy.md); ``ready()`` is called once it listens. ``audit_out`` (secure only): the
     access control's denials counted into that JSON file (``zenoh_audit``).
     """
-    from .config import ConfigError
-
     if audit_out and not secure:
         raise ConfigError("audit_out", "counts the secure profile's denials: give --secure too")
     listen = tuple(listen_endpoints or (SECURE_ROUTER_ENDPOINT if secure else DEFAULT_ROUTER_ENDPOINT,))
@@ -533,7 +531,7 @@ def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str 
         old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     audit = None
     if audit_out:  # before the session: Zenoh's log is set up once, at its first session
-        from .zenoh_audit import start_audit
+        from .zenoh_audit import start_audit  # only the secure router's: it takes over stdout
         audit = start_audit(audit_out)
     try:
         router = open_session(conf)
