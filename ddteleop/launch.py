@@ -333,6 +333,23 @@ def _router_denials(path: Path) -> dict | None:
         return None
 
 
+def _final_router_denials(out: Path) -> None:
+    """metrics.json's ``zenoh.router_denials`` from the count the router wrote as it exited: the
+    conductor's copy is what the router had read of its log at the trial's end, which on a busy
+    host can be seconds behind."""
+    from .trial import write_metrics
+
+    path = out / "metrics.json"
+    final = _router_denials(out / "logs" / ROUTER_AUDIT)
+    try:
+        metrics = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    if final is not None and "zenoh" in metrics:
+        metrics["zenoh"]["router_denials"] = final
+        write_metrics(path, metrics)
+
+
 def cmd_conduct(args) -> int:
     """``ddteleop conduct``: the trial's conductor alone, for services started elsewhere (compose).
 
@@ -469,6 +486,8 @@ def launch(args) -> int:
         children.stop_all()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
+    if secure:
+        _final_router_denials(out)
     if interrupted["flag"] or status == 130:
         return 130
     return status

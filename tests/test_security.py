@@ -438,10 +438,10 @@ def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> No
         if stop:  # (the plain control, by hand, leaves it out: there it would end the trial)
             zs.put(wire.key(run.session, "launcher/trial"), stop_sample, congestion_control=BLOCK)
         sent["keys"] = keys = set()
-        t_next = time.monotonic()
-        t_end = t_next + INTRUSION_S
-        seq = observer.master[0] + 100_000
-        while t_next < t_end:
+        t0 = time.monotonic()
+        seq0 = observer.master[0] + 100_000
+        for i in range(round(INTRUSION_S * 1000)):
+            seq = seq0 + i
             _, m = observer.master
             x, y = m["desired_position_m"]
             vx, vy = m["velocity_m_s"]
@@ -453,9 +453,8 @@ def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> No
                                {**wire.example("master/command"), "position_m": target, "velocity_m_s": (0.0, 0.0)}),
                    congestion_control=BLOCK)
             keys.add((seq, t_ns))
-            seq += 1
-            t_next += 0.001  # 1 kHz on average: a late put is caught up, not skipped
-            time.sleep(max(0.0, t_next - time.monotonic()))
+            # 1 kHz on average: a late put is caught up, not skipped
+            time.sleep(max(0.0, t0 + (i + 1) * 0.001 - time.monotonic()))
         sent["commands"] = len(keys)
         # last: 12 MiB that the router's transport reads and drops would hold the commands up
         for stream in wire.STREAMS:
@@ -583,13 +582,12 @@ def test_an_intruder_with_the_operator_certificate_moves_nothing(certs, tmp_path
     for name, s in m["services"].items():  # nor did any oversize payload reach a service's decoder
         assert s["bus"]["dropped"] == {}, (name, s["bus"]["dropped"])
         assert s["stop_cause"] == "stop", name
-    # the router denied them (the intruder is its client in both modes), and nothing of anyone else;
-    # metrics.json has its counts as of then, logs/router-audit.json the final ones
+    # the router denied them (the intruder is its client in both modes), and nothing of anyone else
+    # (its count at its exit: every line of its log read, or, on a host too busy for that, fewer)
     denials = m["zenoh"]["router_denials"]["denied"]
-    final = json.loads((tmp_path / "intruded" / "logs" / "router-audit.json").read_text())["denied"]
-    print(f"\n{mode}: the router's denials in metrics.json: {denials}; at its exit: {final}")
+    print(f"\n{mode}: the router's denials in metrics.json: {denials}")
     assert set(denials) == {"operator"} and set(denials["operator"]) == {"Put (ingress)"}, denials
-    assert 0 < denials["operator"]["Put (ingress)"] <= final["operator"]["Put (ingress)"] <= sent["commands"] + 1
+    assert 0 < denials["operator"]["Put (ingress)"] <= sent["commands"] + 1  # the commands and the stop
     # the slave's tip against a run without the intruder with the same inputs: a fresh slave core
     # fed the master's commands it applied, step by step (two wall-clock runs of one seed do not
     # take the same inputs: docs/security.md)

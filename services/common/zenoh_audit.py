@@ -28,17 +28,19 @@ import os
 import re
 import sys
 import threading
+import time
 from pathlib import Path
 
 TARGET = "zenoh::net::routing::interceptor::access_control"
 TARGET_BYTES = TARGET.encode()
 WRITE_PERIOD_S = 0.5
-PIPE_BYTES = 1 << 20  # Zenoh writes its log synchronously: a full pipe would hold up its threads
-DRAIN_MAX_S = 10.0  # at the stop: how long the rest of the log may take to read
+PIPE_BYTES = 1 << 20  # the log's backlog (~4 000 lines) before lines are lost rather than wait
+DRAIN_MAX_S = 2.0  # at the stop: how long the rest of the log may take (the launcher waits 3 s)
 _END = b"ddteleop zenoh_audit: end of the log"
 # the message types a cache fill decides, in its order (zenoh 1.10 access_control.rs, compute_keyexpr_cache)
 FILL_ORDER = (b"Query", b"Reply", b"Put", b"Delete", b"Declare/Undeclare Subscriber", b"Declare/Undeclare Queryable",
               b"Declare/Undeclare Liveliness Token", b"Liveliness Query", b"Declare Liveliness Subscriber")
+FILL_WINDOW_LINES = 100  # lines of other threads a fill's may be interleaved with
 _ANSI = re.compile(rb"\x1b\[[0-9;]*m")
 _THREAD = re.compile(rb"ThreadId\((\d+)\)")
 _DECISION = re.compile(rb"(?P<cached>Using cached result: )?(?P<zid>[0-9a-f]+)(?: on (?P<subject>\S+))? is "
@@ -59,15 +61,17 @@ class DenialCounter:
         self.denied: dict[str, dict[str, int]] = {}  # certificate name -> "Put (ingress)" -> n
         self.lines = 0
         self._names: dict[bytes, str] = {}  # zid -> certificate name, learnt from uncached decisions
-        self._fills: dict[bytes, list] = {}  # thread -> [key, index in FILL_ORDER of its next decision]
+        self._fills: dict[bytes, list] = {}  # thread -> [key, index in FILL_ORDER of its next decision, line]
 
     def feed(self, line: bytes) -> None:
         self.lines += 1
         if b"caching permissions" in line:
             m, t = _CACHING.search(line), _THREAD.search(line)
             if m and t:
-                self._fills[t.group(1)] = [m.group("key"), 0]
+                self._fills[t.group(1)] = [m.group("key"), 0, self.lines]
             return
+        if self._fills:  # a fill's lines come at once: one still open this much later had none left
+            self._fills = {k: f for k, f in self._fills.items() if self.lines - f[2] <= FILL_WINDOW_LINES}
         if not self._fills and b"unauthorized" not in line:
             return
         line = _ANSI.sub(b"", line)
@@ -84,7 +88,7 @@ class DenialCounter:
         if (fill is not None and not m.group("cached") and fill[0] == m.group("key")
                 and m.group("message") == FILL_ORDER[fill[1]]):
             if fill[1] + 1 < len(FILL_ORDER):  # the fill goes on with its next message type
-                self._fills[thread] = [fill[0], fill[1] + 1]
+                self._fills[thread] = [fill[0], fill[1] + 1, fill[2]]
             return  # one of a cache fill's decisions: no message was decided
         if m.group("verdict") != b"unauthorized":
             return
@@ -149,8 +153,14 @@ class Audit:
         """Read what the log still holds, then write the final counts (after the session closed:
         a line of our own after Zenoh's last one marks the end)."""
         self._done.set()
-        os.write(1, _END + b"\n")
-        self._drained.wait(DRAIN_MAX_S)
+        deadline = time.monotonic() + DRAIN_MAX_S
+        while time.monotonic() < deadline:
+            try:
+                os.write(1, _END + b"\n")
+                break
+            except BlockingIOError:  # the pipe is full: the reader is making room
+                time.sleep(0.01)
+        self._drained.wait(max(0.0, deadline - time.monotonic()))
         self.write()
 
 
@@ -169,6 +179,9 @@ def start_audit(path) -> Audit:
         fcntl.fcntl(write_fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
     except (AttributeError, OSError):  # not Linux, or above /proc/sys/fs/pipe-max-size: the default
         pass
+    # Zenoh writes its log in its own threads, the ones that route samples: on a full pipe a write
+    # fails (the line is lost) instead of holding up the router until the count catches up
+    os.set_blocking(write_fd, False)
     os.dup2(write_fd, 1)  # Zenoh's log writes to fd 1
     os.close(write_fd)
     sys.stdout = open(real_out, "w", buffering=1, closefd=False)  # Python's own prints: the real stdout
