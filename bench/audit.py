@@ -10,6 +10,12 @@ slave's and the recorder's certificates), and an operator-certificate client put
 command every 10 ms. Prints the router's CPU (from
 /proc) with the audit against without, as a ratio, the lines of log it read per second, and the
 denials it counted against those sent.
+
+    .venv/bin/python bench/audit.py --reader-pause 4 --duration 6
+
+instead runs one audited router whose count stops reading its log for 4 s (a starved reader)
+under the same load, and prints the longest gap between samples at the subscribers (the router
+never waits for its log) and the denials counted (the lines that found the pipe full are lost).
 """
 
 from __future__ import annotations
@@ -39,13 +45,27 @@ from services.common.zenoh_config import zenoh_config  # noqa: E402
 STREAMS = (("master/state", 1000), ("master/command", 1000), ("slave/feedback", 240), ("operator/hand_force", 1000))
 
 
-def one(certs: Path, out: Path, duration_s: float, audit: bool) -> dict:
+# the router of --reader-pause: its count's reader stops for a while, as on a host that starves it
+PAUSED_ROUTER = """
+import sys, time
+import services.common.zenoh_audit as audit
+from services.common.zenoh_bus import run_router
+read = audit.Audit._read
+audit.Audit._read = lambda self: (time.sleep(float(sys.argv[4])), read(self))
+run_router([sys.argv[1]], secure=sys.argv[2], audit_out=sys.argv[3])
+"""
+
+
+def one(certs: Path, out: Path, duration_s: float, audit: bool, reader_pause_s: float = 0.0) -> dict:
     port = free_port()
     ep = f"tls/127.0.0.1:{port}"
     audit_out = out / f"audit-{port}.json"
-    argv = [sys.executable, "-m", "ddteleop.cli", "router", "--secure", str(certs), "--listen", ep]
-    router = subprocess.Popen(argv + (["--audit-out", str(audit_out)] if audit else []), cwd=ROOT,
-                              stdout=subprocess.DEVNULL)
+    if reader_pause_s:
+        argv = [sys.executable, "-c", PAUSED_ROUTER, ep, str(certs), str(audit_out), str(reader_pause_s)]
+    else:
+        argv = [sys.executable, "-m", "ddteleop.cli", "router", "--secure", str(certs), "--listen", ep]
+        argv += ["--audit-out", str(audit_out)] if audit else []
+    router = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     sessions = []
     try:
         wait_port(port, router, 60.0)
@@ -55,9 +75,13 @@ def one(certs: Path, out: Path, duration_s: float, audit: bool) -> dict:
             sessions.append(zs)
             return zs
 
-        got = [0]
-        subs = [join(i).declare_subscriber("ddteleop/bench/**", lambda s: got.__setitem__(0, got[0] + 1))
-                for i in ("slave", "recorder")]
+        got, arrivals = [0], []
+
+        def on(sample):
+            got[0] += 1
+            arrivals.append(time.monotonic())
+
+        subs = [join(i).declare_subscriber("ddteleop/bench/**", on) for i in ("slave", "recorder")]
         pubs = {"master": join("master"), "slave": join("slave"), "operator": join("operator")}
         handles = [(pubs[stream.split("/")[0]].declare_publisher(f"ddteleop/bench/{stream}"), 1.0 / hz)
                    for stream, hz in STREAMS]
@@ -85,7 +109,9 @@ def one(certs: Path, out: Path, duration_s: float, audit: bool) -> dict:
             zs.close()
         router.send_signal(signal.SIGINT)
         router.wait(timeout=30)
-    result = {"router_cpu_share": cpu / wall, "received": got[0], "denied_sent": denied_sent}
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    result = {"router_cpu_share": cpu / wall, "received": got[0], "denied_sent": denied_sent,
+              "max_gap_ms": 1e3 * max(gaps)}
     if audit:
         counts = json.loads(audit_out.read_text())
         result.update(lines_per_s=counts["lines"] / wall, denied_counted=counts["denied_total"])
@@ -96,10 +122,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--reader-pause", type=float, default=0.0, metavar="S",
+                    help="instead: one audited router whose count stops reading its log for S s; prints the "
+                         "longest gap between samples at the subscribers and the denials counted")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="ddteleop-audit-") as tmp:
         certs = Path(tmp) / "certs"
         make_certs(certs)
+        if args.reader_pause:
+            r = one(certs, Path(tmp), args.duration, audit=True, reader_pause_s=args.reader_pause)
+            print(f"the count's reader stopped {args.reader_pause:g} s of {args.duration:g} s: longest gap between "
+                  f"samples at the subscribers {r['max_gap_ms']:.1f} ms; denials counted {r['denied_counted']} of "
+                  f"{r['denied_sent']} sent; load {os.getloadavg()[0]:.1f}")
+            return 0
         print(f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; {args.rounds} rounds of {args.duration:g} s")
         for r in range(args.rounds):
             plain = one(certs, Path(tmp), args.duration, audit=False)
