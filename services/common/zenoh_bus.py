@@ -521,31 +521,42 @@ class ZenohBus(Bus):
 
 
 def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str | None = None, ready=None,
-               secure: str | None = None) -> int:
+               secure: str | None = None, audit_out: str | None = None) -> int:
     """``ddteleop router``: a Zenoh router (multicast scouting off) until SIGINT/SIGTERM.
 
     ``listen_endpoints`` defaults to ``tcp/127.0.0.1:7447`` (``tls/`` under ``secure``, the secure
     profile's certificate directory: the router's own certificate and access control);
     ``connect_endpoints`` are other routers to link to (the two sides of a multi-host trial,
-    docs/deploy.md); ``ready()`` is called once it listens.
+    docs/deploy.md); ``ready()`` is called once it listens. ``audit_out`` (secure only): the
+    access control's denials counted into that JSON file (``zenoh_audit``).
     """
+    if audit_out and not secure:
+        raise ConfigError("audit_out", "counts the secure profile's denials: give --secure too")
     listen = tuple(listen_endpoints or (SECURE_ROUTER_ENDPOINT if secure else DEFAULT_ROUTER_ENDPOINT,))
     connect = tuple(connect_endpoints or ())
     conf = build_config(ZenohSettings(mode="router", connect=connect, listen=listen, config_file=config_file,
                                       secure=secure, identity="router" if secure else None))
     done = threading.Event()
+    audit = None
     with signals.handled(lambda signum, frame: done.set()):  # set before open: no signal is missed
-        router = open_session(conf)
-        log.info("router listening on %s", ", ".join(listen))
-        print(f"ddteleop router listening on {', '.join(listen)}" + (" (secure profile)" if secure else "")
-              + (f", connecting to {', '.join(connect)}" if connect else ""), flush=True)
+        if audit_out:  # before the session: Zenoh's log is set up once, at its first session
+            from .zenoh_audit import start_audit  # only the secure router's: it takes over stdout
+            audit = start_audit(audit_out)
         try:
-            if ready is not None:
-                ready()
-            while not done.wait(0.5):
-                pass
+            router = open_session(conf)
+            log.info("router listening on %s", ", ".join(listen))
+            print(f"ddteleop router listening on {', '.join(listen)}" + (" (secure profile)" if secure else "")
+                  + (f", connecting to {', '.join(connect)}" if connect else ""), flush=True)
+            try:
+                if ready is not None:
+                    ready()
+                while not done.wait(0.5):
+                    pass
+            finally:
+                router.close()
         finally:
-            router.close()
+            if audit is not None:
+                audit.stop()
     return 0
 
 
