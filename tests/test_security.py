@@ -243,6 +243,17 @@ def test_only_each_identity_may_put_its_own_keys(sessions, mode):
 
 
 @pytest.mark.parametrize("mode", ["client", "peer"])
+def test_only_the_conductor_may_ask_the_routers_admin_space(sessions, mode):
+    """The conductor's liveness probe of the router (ZenohBus.watch_router) is answered; the same
+    question from any other certificate is not."""
+    from services.common.zenoh_config import ROUTER_PROBE_KEY
+
+    answers = {identity: sum(1 for r in sessions.join(identity, mode).get(ROUTER_PROBE_KEY, timeout=2.0) if r.ok)
+               for identity in ("conductor", "operator", "master", "recorder")}
+    assert answers == {"conductor": 1, "operator": 0, "master": 0, "recorder": 0}, answers
+
+
+@pytest.mark.parametrize("mode", ["client", "peer"])
 def test_presence_tokens_only_under_ones_own_name(certs, own_router, mode):
     sessions = Sessions(certs, own_router)
     try:

@@ -62,7 +62,7 @@ from . import signals, wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
 from .config import ConfigError, require_int, require_positive
 from .delay import STREAM_RATE_HZ
-from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
+from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, ROUTER_PROBE_KEY, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
 
 log = logging.getLogger("ddteleop.zenoh")
@@ -107,8 +107,6 @@ def set_realtime(priority: int) -> bool:
         return False
 
 
-# every router's admin-space root (zenoh_config enables it read-only on ours): watch_router's question
-ROUTER_PROBE_KEY = "@/*/router"
 ROUTER_PROBE_TIMEOUT_PERIODS = 4  # a query outstanding longer is abandoned (a stopped router's)
 ZENOH_THREAD_PREFIXES = ("app-", "tx-", "rx-", "net-", "acc-")  # the names of Zenoh's runtime threads
 

@@ -38,6 +38,9 @@ import zenoh
 
 from .config import ConfigError, require_choice
 
+# every router's admin-space root, which ours open read-only: the conductor's question to the router
+# (ZenohBus.watch_router; in the secure profile only the conductor may ask it)
+ROUTER_PROBE_KEY = "@/*/router"
 MODES = ("client", "peer", "router")
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"

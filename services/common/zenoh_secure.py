@@ -37,6 +37,7 @@ from pathlib import Path
 from . import wire
 from .config import ConfigError
 from .zenoh_config import MAX_MESSAGE_BYTES  # noqa: F401 - the same limit; re-exported for tests
+from .zenoh_config import ROUTER_PROBE_KEY
 
 IDENTITIES = ("router", "master", "slave", "assist", "operator", "recorder", "conductor")
 # the services' streams each identity may publish (wire.STREAMS' <service>/ part)
@@ -74,7 +75,14 @@ def access_control() -> dict:
         {"id": "forward", "messages": list(ALL_MESSAGES), "flows": ["ingress"], "permission": "allow",
          "key_exprs": ["**"]},
     ]
-    policies = [{"id": "router", "rules": ["egress", "forward"], "subjects": ["router"]}]
+    # The conductor's question to the router (ZenohBus.watch_router): an admin-space key, which
+    # "**" does not match (a chunk that starts with @ is verbatim), so each side allows it by name.
+    # In the conductor's process these rules face the router (the query out, the answer in); in the
+    # router's they face the conductor (the query in, the answer out).
+    for kind in ("query", "reply"):
+        rules.append({"id": f"probe_{kind}", "messages": [kind], "flows": ["ingress", "egress"],
+                      "permission": "allow", "key_exprs": [ROUTER_PROBE_KEY]})
+    policies = [{"id": "router", "rules": ["egress", "forward", "probe_query", "probe_reply"], "subjects": ["router"]}]
     for identity in IDENTITIES[1:]:
         own = ["egress", "observe"]
         if identity in PUBLISHES:
@@ -85,6 +93,8 @@ def access_control() -> dict:
             rules.append({"id": f"token_{identity}", "messages": ["liveliness_token"], "flows": ["ingress"],
                           "permission": "allow", "key_exprs": [f"{prefix}/*/presence/{identity}"]})
             own.append(f"token_{identity}")
+        if identity == "conductor":  # its liveness probe of the router, answered by the router alone
+            own += ["probe_query", "probe_reply"]
         policies.append({"id": identity, "rules": own, "subjects": [identity]})
     subjects = [{"id": i, "cert_common_names": [i]} for i in IDENTITIES]
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
