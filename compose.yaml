@@ -50,6 +50,16 @@ x-ddteleop: &ddteleop
     DDTELEOP_AUDIT_OUT: "${DDTELEOP_AUDIT_OUT:-}"
     DDTELEOP_RUN_ID: "${DDTELEOP_RUN_ID:-compose}"
 
+# The 1 kHz loops (master, slave, operator), the router and the conductor run under SCHED_FIFO as
+# under the launcher: a non-root process may take a real-time priority up to its rtprio limit, and
+# SYS_NICE lets Zenoh's threads go one above it. DDTELEOP_REALTIME_PRIORITY=0 runs them at normal
+# priority; where the host's container runtime refuses SCHED_FIFO (cgroup v1 real-time group
+# scheduling) a service says so in its log and runs at normal priority.
+x-realtime: &realtime
+  cap_add: [SYS_NICE]
+  ulimits:
+    rtprio: 99
+
 # a trial's service: its container outlives the process until compose stops the stack
 # (scripts/compose-service.sh), so the conductor's exit is the one that ends it
 x-service: &service
@@ -61,8 +71,9 @@ x-service: &service
 
 services:
   router:
-    <<: *ddteleop
-    command: ["router", "--listen", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}"]
+    <<: [*ddteleop, *realtime]
+    command: ["router", "--listen", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       # its listener is up: a TCP connection, not a Zenoh session (0.33 s of CPU each, every 3 s
       # through the whole trial, made the unprioritised 1 kHz loops late)
@@ -75,9 +86,10 @@ services:
   # the conductor waits for the same tokens itself, and a probe every few seconds would take CPU
   # from the 1 kHz loops during the trial
   master:
-    <<: *service
+    <<: [*service, *realtime]
     command: ["master", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/master.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/master.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "master"]
@@ -86,9 +98,10 @@ services:
       retries: 3
 
   slave:
-    <<: *service
+    <<: [*service, *realtime]
     command: ["slave", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/slave.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/slave.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "slave"]
@@ -108,9 +121,10 @@ services:
       retries: 3
 
   operator:
-    <<: *service
+    <<: [*service, *realtime]
     command: ["operator", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/operator.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/operator.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "operator"]
@@ -134,10 +148,11 @@ services:
   # waits for every service's token, runs and ends the trial, waits for the tokens to go (the
   # recorder's after recording.rrd is closed), writes metrics.json and exits with the trial's status
   conductor:
-    <<: *ddteleop
+    <<: [*ddteleop, *realtime]
     entrypoint: ["ddteleop-service"]  # for its signal handling only: the conductor never lingers
     command: ["conduct", "--router", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--out", "/runs/${DDTELEOP_RUN_ID:-compose}"]
+              "--out", "/runs/${DDTELEOP_RUN_ID:-compose}",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     stop_grace_period: 30s  # a stopped trial still writes metrics.json
     depends_on:
       router:

@@ -230,6 +230,8 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--zenoh-mode", choices=("client", "peer"), default=_env("ZENOH_MODE") or "client",
                    help="join as the services do: client of the router, or peer with direct links [DDTELEOP_ZENOH_MODE]")
     p.add_argument("--presence-timeout", type=float, default=120.0, help="seconds to wait for every service")
+    p.add_argument("--realtime-priority", type=int, default=0, metavar="N",
+                   help="the conductor's loop under SCHED_FIFO priority N (1-99) if the OS allows it; 0 (default): normal")
     p.set_defaults(func=lambda a: __import__("ddteleop.launch", fromlist=["cmd_conduct"]).cmd_conduct(a))
 
     add_probe_parser(sub)

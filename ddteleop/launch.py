@@ -355,6 +355,15 @@ def _final_router_denials(out: Path) -> None:
         write_metrics(path, metrics)
 
 
+def _realtime_priority(n: int | None) -> int | None:
+    """A ``--realtime-priority`` flag's value: None for 0 (normal priority), else 1-99 or ``ConfigError``."""
+    if not n:
+        return None
+    if not 1 <= n <= 99:
+        raise ConfigError("realtime_priority", f"must be in [1, 99], or 0 for normal priority; got {n}")
+    return n
+
+
 def cmd_conduct(args) -> int:
     """``ddteleop conduct``: the trial's conductor alone, for services started elsewhere (compose).
 
@@ -376,7 +385,8 @@ def cmd_conduct(args) -> int:
         status, _ = conduct(config, Path(args.out), router_endpoint(args), services,
                             presence_timeout_s=args.presence_timeout,
                             abort=lambda: failure_record("interrupted", f"interrupted ({signalled[0]})") if signalled else None,
-                            zenoh_mode=args.zenoh_mode, secure=args.secure)
+                            zenoh_mode=args.zenoh_mode, secure=args.secure,
+                            realtime_priority=_realtime_priority(args.realtime_priority))
     except TimeoutError:
         if not signalled:
             raise
@@ -446,9 +456,7 @@ def launch(args) -> int:
                                   name, after)
         return None
 
-    rt = getattr(args, "realtime_priority", None) or None
-    if rt is not None and not 1 <= rt <= 99:  # before any process starts, as every other bad parameter
-        raise ConfigError("realtime_priority", f"must be in [1, 99], or 0 for normal priority; got {rt}")
+    rt = _realtime_priority(getattr(args, "realtime_priority", None))  # before any process starts
     zenoh_mode = getattr(args, "zenoh_mode", None) or "peer"
     restore = signals.install(on_signal)
     status = 1

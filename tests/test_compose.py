@@ -326,3 +326,20 @@ def test_probe_loads_neither_numpy_nor_the_bus(how):
             "print(rc, 'numpy' in sys.modules, 'services.common.bus' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.stdout.split() == ["1", "False", "False"], out.stderr
+
+
+def test_the_real_time_loops_get_real_time_priority_in_their_containers():
+    """As under the launcher: the router, the three 1 kHz loops and the conductor ask for SCHED_FIFO
+    10 (DDTELEOP_REALTIME_PRIORITY, 0: off), which a non-root container process may take up to its
+    rtprio limit; the assist and the recorder run at normal priority."""
+    parser = cli.build_parser()
+    realtime = {"router", "master", "slave", "operator", "conductor"}
+    for name, spec in SERVICES.items():
+        args = parser.parse_args(command(name))
+        if name in realtime:
+            assert args.realtime_priority == 10, name
+            assert spec["ulimits"]["rtprio"] >= 10 and "SYS_NICE" in spec["cap_add"], name
+            off = parser.parse_args([interpolate(w, {"DDTELEOP_REALTIME_PRIORITY": "0"}) for w in spec["command"]])
+            assert not off.realtime_priority, name
+        else:
+            assert not getattr(args, "realtime_priority", None) and "ulimits" not in spec, name
