@@ -50,16 +50,11 @@ x-ddteleop: &ddteleop
     DDTELEOP_AUDIT_OUT: "${DDTELEOP_AUDIT_OUT:-}"
     DDTELEOP_RUN_ID: "${DDTELEOP_RUN_ID:-compose}"
 
-# The 1 kHz loops (master, slave, operator), the router and the conductor run under SCHED_FIFO as
-# under the launcher: a non-root process may take a real-time priority up to its rtprio limit, and
-# SYS_NICE lets Zenoh's threads go one above it. DDTELEOP_REALTIME_PRIORITY=0 runs them at normal
-# priority; where the host's container runtime refuses SCHED_FIFO (cgroup v1 real-time group
-# scheduling) a service says so in its log and runs at normal priority.
-x-realtime: &realtime
-  cap_add: [SYS_NICE]
-  ulimits:
-    rtprio: 99
-
+# The 1 kHz loops (master, slave, operator), the router and the conductor ask for SCHED_FIFO as
+# under the launcher (DDTELEOP_REALTIME_PRIORITY, 0: off). A non-root container process gets it
+# only up to its rtprio limit, which compose.realtime.yaml raises: add `-f compose.realtime.yaml`
+# where the Docker daemon may raise it (a root dockerd with CAP_SYS_RESOURCE). Without it each of
+# them says in its log that the priority was refused and runs at normal priority.
 # a trial's service: its container outlives the process until compose stops the stack
 # (scripts/compose-service.sh), so the conductor's exit is the one that ends it
 x-service: &service
@@ -71,7 +66,7 @@ x-service: &service
 
 services:
   router:
-    <<: [*ddteleop, *realtime]
+    <<: *ddteleop
     command: ["router", "--listen", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
               "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
@@ -86,7 +81,7 @@ services:
   # the conductor waits for the same tokens itself, and a probe every few seconds would take CPU
   # from the 1 kHz loops during the trial
   master:
-    <<: [*service, *realtime]
+    <<: *service
     command: ["master", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
               "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/master.json",
               "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
@@ -98,7 +93,7 @@ services:
       retries: 3
 
   slave:
-    <<: [*service, *realtime]
+    <<: *service
     command: ["slave", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
               "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/slave.json",
               "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
@@ -121,7 +116,7 @@ services:
       retries: 3
 
   operator:
-    <<: [*service, *realtime]
+    <<: *service
     command: ["operator", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
               "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/operator.json",
               "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
@@ -148,7 +143,7 @@ services:
   # waits for every service's token, runs and ends the trial, waits for the tokens to go (the
   # recorder's after recording.rrd is closed), writes metrics.json and exits with the trial's status
   conductor:
-    <<: [*ddteleop, *realtime]
+    <<: *ddteleop
     entrypoint: ["ddteleop-service"]  # for its signal handling only: the conductor never lingers
     command: ["conduct", "--router", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
               "--out", "/runs/${DDTELEOP_RUN_ID:-compose}",

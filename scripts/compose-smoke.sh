@@ -3,6 +3,7 @@
 #
 #   bash scripts/compose-smoke.sh                      # the defaults: condition nP, no delay, one lap
 #   bash scripts/compose-smoke.sh --secure             # the same in the secure profile (docs/security.md)
+#   bash scripts/compose-smoke.sh --realtime           # with compose.realtime.yaml: the loops' rtprio limit raised
 #   DDTELEOP_CONDITION=Tk DDTELEOP_DELAY_MS=50 DDTELEOP_DURATION=20 bash scripts/compose-smoke.sh
 #   bash scripts/compose-smoke.sh --two-hosts          # docs/deploy.md's multi-host split, on loopback
 #   bash scripts/compose-smoke.sh --two-hosts --plain  # the same without the secure profile
@@ -31,7 +32,8 @@ for arg in "$@"; do
     --two-hosts) two_hosts=1; secure=1 ;;
     --secure) secure=1 ;;
     --plain) plain=1 ;;
-    *) echo "usage: bash scripts/compose-smoke.sh [--secure | --two-hosts [--plain]]" >&2; exit 2 ;;
+    --realtime) realtime=1 ;;
+    *) echo "usage: bash scripts/compose-smoke.sh [--secure | --two-hosts [--plain]] [--realtime]" >&2; exit 2 ;;
   esac
 done
 [ "${plain:-0}" = 1 ] && secure=0
@@ -48,6 +50,7 @@ else
   echo "compose-smoke: neither docker-compose nor docker compose found" >&2
   exit 2
 fi
+[ "${realtime:-0}" = 1 ] && compose+=(-f compose.yaml -f compose.realtime.yaml)
 py=python3
 [ -x .venv/bin/python ] && py=.venv/bin/python
 
@@ -145,6 +148,13 @@ print(f"compose-smoke: trial: condition {m.get('condition')}, {m.get('duration_s
 print(f"compose-smoke: master samples {loop.get('master_samples')}, late share {loop.get('late_share')}, "
       f"round trip p50 {loop.get('round_trip_p50_ms')} ms (requested {loop.get('requested_round_trip_ms')} ms), "
       f"RMS on path {meas.get('rms_on_path_m')} m; exits after the stop {m.get('exit_delay_s')} s")
+granted = {}
+for name in ("router", "master", "slave", "operator"):
+    try:
+        granted[name] = json.load(open(f"{sys.argv[1].rsplit('/', 1)[0]}/logs/{name}.json")).get("realtime")
+    except (OSError, ValueError):
+        pass
+print(f"compose-smoke: real-time priority granted: {granted or 'not reported'}")
 host, bad = m.get("host") or {}, m.get("degraded")
 print(f"compose-smoke: host: plain-sleeper periods lost {host.get('sleep_late_share')}, "
       f"CPU busy {host.get('cpu_busy_share')}")

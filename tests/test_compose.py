@@ -331,15 +331,18 @@ def test_probe_loads_neither_numpy_nor_the_bus(how):
 def test_the_real_time_loops_get_real_time_priority_in_their_containers():
     """As under the launcher: the router, the three 1 kHz loops and the conductor ask for SCHED_FIFO
     10 (DDTELEOP_REALTIME_PRIORITY, 0: off), which a non-root container process may take up to its
-    rtprio limit; the assist and the recorder run at normal priority."""
+    rtprio limit, raised by compose.realtime.yaml; the assist and the recorder run at normal priority."""
     parser = cli.build_parser()
     realtime = {"router", "master", "slave", "operator", "conductor"}
+    limits = yaml.safe_load((ROOT / "compose.realtime.yaml").read_text())["services"]
+    assert set(limits) == realtime
     for name, spec in SERVICES.items():
         args = parser.parse_args(command(name))
         if name in realtime:
             assert args.realtime_priority == 10, name
-            assert spec["ulimits"]["rtprio"] >= 10 and "SYS_NICE" in spec["cap_add"], name
+            assert limits[name]["ulimits"]["rtprio"] >= 10 and "SYS_NICE" in limits[name]["cap_add"], name
             off = parser.parse_args([interpolate(w, {"DDTELEOP_REALTIME_PRIORITY": "0"}) for w in spec["command"]])
             assert not off.realtime_priority, name
         else:
-            assert not getattr(args, "realtime_priority", None) and "ulimits" not in spec, name
+            assert not getattr(args, "realtime_priority", None), name
+        assert "ulimits" not in spec and "cap_add" not in spec, name  # compose.yaml runs on any daemon
