@@ -18,4 +18,5 @@ services:
   master: *realtime
   slave: *realtime
   operator: *realtime
+  assist: *realtime
   conductor: *realtime
