@@ -365,6 +365,30 @@ def test_a_1khz_timer_keeps_its_rate_and_is_no_later_than_the_host(one_khz_run):
     assert t["mean_late_ns"] / 1e6 < 0.2 + (math.inf if noisy else allowance_ms(host)), host
 
 
+def test_a_refused_publishers_samples_are_dropped_on_arrival_before_the_loop(router, buses, request):
+    """Bus.refuse on the Zenoh bus: the Zenoh thread reads the publisher of each arrival and drops a
+    refused one's there, counted per reason and per publisher; it is never dispatched to the loop
+    (not run on arrival, not queued), so a flood of it costs no loop wake-up and no inbox room."""
+    bus = buses(session_name(request), router)
+    got = []
+    bus.subscribe("master/command", lambda s: got.append((s.publisher, s.seq)))
+    bus.refuse("master/command", "x", "not_recorded")
+
+    def command(publisher, seq):
+        return wire.encode("master/command", {"publisher": publisher, "seq": seq, "t_ns": 1},
+                           {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0})
+
+    for seq in range(50):
+        bus.inject("master/command", command("x", seq))
+    bus.inject("master/command", command("m", 0))
+    bus.run(until_ns=time.time_ns() + 200_000_000)
+    c = bus.counters()
+    assert got == [("m", 0)]
+    assert c["dropped"] == {"master/command": {"not_recorded": 50}} and c["refused"] == {"master/command": {"x": 50}}
+    assert c["dispatch"]["on_arrival"] + c["dispatch"]["by_loop"] == 1
+    assert c["inbox"]["peak"].get("master/command", 0) <= 1
+
+
 def test_timers_keep_ticking_while_the_inbox_never_empties(router, buses, request):
     """A process that falls behind (the recorder under load): every received sample puts another
     one into the inbox, so it holds 2000 samples for the whole second. Due timer ticks must still

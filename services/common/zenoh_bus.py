@@ -192,7 +192,8 @@ class ZenohBus(Bus):
         self._inbox_held: dict[str, int] = {}  # stream -> its samples in the inbox now
         self._inbox_peak: dict[str, int] = {}
         self._inbox_dropped: dict[str, int] = {}  # stream -> samples refused: its share was full
-        self._inbox_lock = threading.Lock()  # the three above: Zenoh threads and the loop
+        self._refused_on_arrival: dict[str, dict[tuple[str, str], int]] = {}  # stream -> (publisher, reason) -> n
+        self._inbox_lock = threading.Lock()  # the four above: Zenoh threads and the loop
         self._doorbell = Doorbell()
         # held by the owner's thread except while run() waits: whoever holds it may run bus code
         self._loop_lock = threading.Lock()
@@ -225,14 +226,30 @@ class ZenohBus(Bus):
         if stream in self._zsubs:
             return  # one Zenoh subscriber per stream; the loop fans out to every subscription
         subs = self._subs[stream]
-        dispatch = self._dispatch
-        receive = self._receive
+        arrive = self._arrive
         clock = time.time_ns
 
         def on_sample(sample, _stream=stream, _subs=subs):  # a Zenoh thread
-            dispatch(receive, (_stream, _subs, sample.payload.to_bytes(), clock()), _stream)
+            arrive(_stream, _subs, sample.payload.to_bytes(), clock())
 
         self._zsubs[stream] = self.zenoh.declare_subscriber(sub.key, on_sample)
+
+    def _arrive(self, stream: str, subs: list, payload: bytes, recv_ns: int) -> None:
+        """A payload from the network, on the Zenoh thread that brought it: a refused publisher's
+        (``Bus.refuse``) is dropped here, on its ``publisher`` alone, so a flood of it neither takes
+        the loop's lock nor fills the inbox; any other goes to the loop (``_dispatch``)."""
+        refused = self._refused.get(stream)
+        if refused:
+            publisher = wire.peek_publisher(payload)
+            reason = refused.get(publisher) if publisher is not None else None
+            if reason is not None:
+                with self._inbox_lock:  # Zenoh threads may count at once; the loop reads in counters()
+                    per = self._refused_on_arrival.setdefault(stream, {})
+                    per[(publisher, reason)] = per.get((publisher, reason), 0) + 1
+                    self._rlog(("drop", stream, reason), logging.WARNING,
+                               "dropped a sample on %s (%s) from %r: refused on arrival", stream, reason, publisher)
+                return
+        self._dispatch(self._receive, (stream, subs, payload, recv_ns), stream)
 
     def _dispatch(self, fn, args, stream: str | None = None) -> None:
         """From any thread: run ``fn(*args)`` now if the loop is waiting and nothing older is
@@ -282,7 +299,7 @@ class ZenohBus(Bus):
     def inject(self, stream: str, payload: bytes) -> None:
         """Hand raw bytes to ``stream``'s subscribers as if they came from the network (thread-safe;
         from a callback, the sample waits for the loop: callbacks never nest)."""
-        self._dispatch(self._receive, (stream, self._subs.get(stream, []), payload, time.time_ns()), stream)
+        self._arrive(stream, self._subs.get(stream, []), payload, time.time_ns())
 
     def counters(self) -> dict:
         out = super().counters()
@@ -290,6 +307,12 @@ class ZenohBus(Bus):
         with self._inbox_lock:
             for stream, n in self._inbox_dropped.items():
                 out["dropped"].setdefault(stream, {})[INBOX_FULL] = n
+            for stream, per in self._refused_on_arrival.items():
+                for (publisher, reason), n in per.items():
+                    dropped = out["dropped"].setdefault(stream, {})
+                    dropped[reason] = dropped.get(reason, 0) + n
+                    refused = out["refused"].setdefault(stream, {})
+                    refused[publisher] = refused.get(publisher, 0) + n
             out["inbox"] = {"max_per_stream": self.inbox_max, "peak": dict(self._inbox_peak),
                             "pending": self._inbox.qsize()}
         return out
