@@ -31,6 +31,8 @@ def push_into_obstacle(delay_ms, master_config=MasterConfig(), seconds=3.0, pass
     trial = bus.publisher("launcher", "trial")
     log = []
     bus.subscribe("master/state", lambda s: log.append(s.fields))
+    slave_log = []
+    bus.subscribe("slave/feedback", lambda s: slave_log.append(s.fields))
 
     def push(now_ns):
         force = np.zeros(2)
@@ -44,6 +46,7 @@ def push_into_obstacle(delay_ms, master_config=MasterConfig(), seconds=3.0, pass
     bus.call_at(1, lambda _t: trial.put({"state": "run", "condition": "Na", "reason": "test"}))
     bus.run(until_ns=int(seconds * 1e9))
     slave.close()
+    push_into_obstacle.slave_log = slave_log
     return centre, log
 
 
@@ -59,13 +62,23 @@ def test_contact_is_felt_but_bounded_and_the_master_is_not_thrown(delay_ms):
     assert np.linalg.norm(x - centre, axis=1)[-500:].max() < 0.05  # it stays at the obstacle
 
 
-@pytest.mark.parametrize("delay_ms", [0.0, 100.0])
-def test_full_scale_rendering_with_tdpa_does_not_throw_the_master(delay_ms):
+@pytest.mark.parametrize("delay_ms, felt_N", [(0.0, 20.0), (100.0, 1.0)])
+def test_full_scale_rendering_with_tdpa_does_not_throw_the_master(delay_ms, felt_N):
+    """At 0 ms the strike is felt beyond the heuristic's 20 N cap. At 100 ms the master has gone on
+    3 cm into the obstacle before the strike's force arrives; pushing it back out would take energy
+    the master never put in, so only what the slave holds after the strike is felt."""
     centre, log = push_into_obstacle(delay_ms, passivity=PassivityConfig())
+    slave = push_into_obstacle.slave_log
     rendered = np.array([np.linalg.norm(f["contact_force_N"]) for f in log])
     speed = np.array([np.linalg.norm(f["velocity_m_s"]) for f in log])
     x = np.array([f["position_m"] for f in log])
-    assert rendered.max() > 20.0  # more than the heuristic's cap ever lets through
+    assert rendered.max() > felt_N
+    # the strike (1.25 mm in one physics step) stores energy no controller can foresee; after it the
+    # slave's controller lets its observer fall no further (sliding against friction, which follows
+    # the sliding, once let it fall from -0.17 to -0.65 J here)
+    w = np.array([f["channel_observed_J"] for f in slave])
+    touch = next(i for i, f in enumerate(slave) if np.linalg.norm(f["contact_force_N"]) > 0.0)
+    assert w[touch:].min() >= w[touch] - 0.01
     assert rendered.max() <= PassivityConfig().device_force_max_N + 1e-9
     assert speed.max() < 0.5  # the hand alone drives it at ~0.3 m/s; nothing adds to that
     assert np.linalg.norm(x - centre, axis=1)[-500:].max() < 0.05

@@ -10,7 +10,7 @@ import pytest
 from ddteleop import contact
 from services.common.config import ConfigError
 from services.common.passivity import (ChannelPort, FixturePort, PassivityConfig, damping_force,
-                                       limit_displacement)
+                                       limit_displacement, touch_step_m)
 
 DT = 1e-3
 
@@ -75,18 +75,49 @@ def test_damping_force_solves_the_quadratic_and_never_pushes_harder_than_the_for
     assert (fx, fy) == (-10.0, 0.0)
 
 
-def test_limit_displacement_withholds_the_motion_into_the_contact_only():
+def test_limit_displacement_charges_the_motion_into_and_across_the_contact_force():
     force = (-50.0, 0.0)  # the environment pushes the tool to -x: the obstacle is at +x
-    dx, dy, beta = limit_displacement((1e-3, 2e-3), force, allowed_J=0.06)
-    assert (dx, dy, beta) == (1e-3, 2e-3, 0.0)  # 50 N x 1 mm = 0.05 J into the contact, 0.06 allowed
-    dx, dy, beta = limit_displacement((1e-3, 2e-3), force, allowed_J=0.0)
-    assert dx == pytest.approx(0.0) and dy == 2e-3 and beta == pytest.approx(1e-3)  # sliding along is free
-    dx, _, _ = limit_displacement((1e-3, 0.0), force, allowed_J=0.01)
-    assert -force[0] * dx == pytest.approx(0.01)
-    # a debt backs the target off, no faster than release_m, and not from a light contact
-    dx, _, _ = limit_displacement((0.0, 0.0), force, allowed_J=-0.01, hold_N=2.0, release_m=1e-5)
-    assert dx == pytest.approx(-1e-5)
-    assert limit_displacement((0.0, 0.0), (-1.0, 0.0), -0.01, hold_N=2.0, release_m=1e-5)[2] == 0.0
+    # 1 mm into it (0.05 J) and 2 mm across it (at most 0.1 J if friction turns the force against it)
+    assert limit_displacement((1e-3, 2e-3), force, allowed_J=0.2) == (1e-3, 2e-3, 0.0)
+    dx, dy, withheld = limit_displacement((1e-3, 2e-3), force, allowed_J=0.06)
+    assert (dx, dy) == pytest.approx((0.4e-3, 0.8e-3))  # both scaled to the 0.06 J allowed, direction kept
+    assert withheld == pytest.approx(0.15 - 0.06)
+    # backing off is never withheld, and pays for motion across the force
+    dx, dy, withheld = limit_displacement((-1e-3, 1e-3), force, allowed_J=0.0)
+    assert (dx, dy, withheld) == (-1e-3, 1e-3, 0.0)
+    # a debt: no motion into or across, a back-off of at most release_m
+    dx, dy, _ = limit_displacement((1e-3, 2e-3), force, allowed_J=-0.01, hold_N=2.0, release_m=1e-5)
+    assert (dx, dy) == pytest.approx((-1e-5, 0.0))
+    # ... that never takes a contact of the given stiffness below hold_N (no tapping cycle)
+    dx, _, _ = limit_displacement((0.0, 0.0), (-3.0, 0.0), -0.01, hold_N=2.0, release_m=1e-5, stiffness_N_m=5e5)
+    assert dx == pytest.approx(-(3.0 - 2.0) / 5e5)
+    assert limit_displacement((0.0, 0.0), (-1.0, 0.0), -0.01, hold_N=2.0, release_m=1e-5) == (0.0, 0.0, 0.0)
+
+
+def test_friction_turning_against_the_sliding_is_bounded_by_the_controller():
+    """A tool pressed on a wall with Coulomb friction: the force of the step before points against
+    the previous sliding, so its perpendicular looks free; sliding along it flips the friction and
+    costs mu f_n |dx| each step, which the observer counts. (P5) charges the motion across f_e at
+    |f_e| |dx| and keeps W within what was allowed."""
+    mu, f_n, step, k = 0.3, 50.0, 1e-4, 5e5
+    w = 0.0
+    friction = (0.0, mu * f_n)  # from a slide to -y before
+    for _ in range(200):
+        f0 = (-f_n, friction[1])
+        dx, dy, _ = limit_displacement((step, 0.0), f0, w, 2.0, 2e-5, k)  # the command pushes into the wall
+        friction = (0.0, -math.copysign(mu * f_n, dy)) if dy != 0.0 else (0.0, 0.0)
+        f_n_after = f_n + k * dx  # the wall's stiffness along x
+        f1 = (-f_n_after, friction[1])
+        w -= -0.5 * ((f0[0] + f1[0]) * dx + (f0[1] + f1[1]) * dy)  # the slave's trapezoidal count
+        f_n = max(f_n_after, 0.0)
+        assert w >= -1e-12
+    assert f_n > 2.0  # the contact is kept
+
+
+def test_touch_step_is_the_step_whose_touch_costs_the_budget():
+    d = touch_step_m(0.002, 0.005, 5e5)
+    assert 0.5 * 5e5 * d * d == pytest.approx(0.007)
+    assert touch_step_m(-0.005, 0.005, 5e5) == 0.0 and touch_step_m(-1.0, 0.005, 5e5) == 0.0
 
 
 def test_channel_port_keeps_the_newest_remote_energy_and_pays_debt_first():
@@ -165,9 +196,9 @@ def test_contact_trial_on_the_memory_bus_stays_within_the_targets(delay_ms):
     assert r["contact_force_p99_N"] < contact.FORCE_P99_MAX_N
     assert r["stable"]
     assert r["rendered_over_measured"] > 0.0
-    # a touch stores energy no observer can foresee (the force comes after the step): a dip of
-    # about half the force times one step, which the slave's controller then pays back
-    assert r["energy_min_J"] >= 3 * contact.ENERGY_MIN_J
+    # passive: the touch (whose force comes only after the step) is bounded by (P7), the sliding
+    # against friction by (P5)
+    assert r["energy_min_J"] >= contact.ENERGY_MIN_J
     p = r["passivity"]
-    assert p["slave"]["observed_min_J"] >= 3 * contact.ENERGY_MIN_J
+    assert p["slave"]["observed_min_J"] >= contact.ENERGY_MIN_J
     assert p["master"]["observed_min_J"] >= contact.ENERGY_MIN_J

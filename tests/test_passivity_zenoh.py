@@ -25,10 +25,9 @@ def test_contact_at_100_ms_over_zenoh_stays_passive_and_bounded(launches, tmp_pa
     assert p["method"] == "tdpa"
     assert p["contact_force_max_N"] > contact.CONTACT_N  # it did push into the obstacle
     assert p["master"]["observed_min_J"] >= contact.ENERGY_MIN_J
-    # a touch's dip (tests/test_passivity.py): the one physics step of the touch, whose energy grows
-    # with how late that step ran on a noisy host (-0.033 J seen with a sleeper losing 22 % of periods);
-    # the target itself, ENERGY_MIN_J, is issue 13's open miss at the slave
-    assert p["slave"]["observed_min_J"] >= 5 * contact.ENERGY_MIN_J
+    # the energies are counted per physics step of the slave's simulation, whose length a late step
+    # does not change, and the step that touches is bounded by what a touch may cost (P7)
+    assert p["slave"]["observed_min_J"] >= contact.ENERGY_MIN_J
     assert p["master_speed_max_m_s"] < contact.SPEED_MAX_M_S
     assert p["contact_force_p99_N"] < contact.FORCE_P99_MAX_N
     no_orphans(run)

@@ -89,7 +89,9 @@ def test_feedback_at_the_physics_rate_following_the_delayed_command(rig_factory)
     assert abs(len(fb) - 3.0 * config.physics_rate_hz) <= 1
     assert np.abs(np.diff(t) - period_ns).max() <= 1  # a fixed-rate timer, every physics step
     assert [s.seq for s in fb] == list(range(len(fb)))
-    running = [s for s in fb if s.t_ns > 0.5e9]
+    # the 3 mm the delayed command moved before the run (at 0.1 s) are made up at no less than
+    # passivity.catch_up_min_speed_m_s (5 mm/s) beyond the command's own 5 cm/s: by 0.7 s
+    running = [s for s in fb if s.t_ns > 1.0e9]
     for s in running:
         f = s.fields
         sent_ns, sent_pos = rig.sent[f["command_seq"]]

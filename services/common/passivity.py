@@ -42,21 +42,43 @@ reach, and (P4) becomes a quadratic in ``alpha``). ``|alpha v|`` is capped so th
 the controller never pushes harder than the force it corrects. A port with admittance causality
 (force in, motion out: the slave, which receives a position command and measures the contact
 force) gets a parallel controller that changes the motion it passes on, here as a displacement ``dx`` per
-sample, against the measured force ``f_e`` (the environment's push on the tool):
+sample, against the measured force ``f_e`` (the environment's push on the tool, from the step
+before). With ``u = f_e / |f_e|``, ``a = dx.u`` (> 0: backing off) and ``p = dx - a u`` (across
+``f_e``), the work the step may do against the environment is bounded by
 
-    dx' = dx + beta(k) f_e / |f_e|,   beta(k) = (-f_e.dx - W(k)) / |f_e|                   (P5)
+    c(dx) = |f_e| (|p| - a)                                                                (P5)
+
+and when ``c(dx) > W(k)`` the backing off ``a+ = max(a, 0)`` is kept and the rest scaled down,
+``dx' = a+ u + s (min(a, 0) u + p)`` with ``s`` such that ``c(dx') = W(k)``. Along ``f_e`` alone
+(``p = 0``) this is Hannaford & Ryu's parallel controller, ``-f_e.dx' = W``. The part across
+``f_e`` is charged at ``|f_e| |p|``, the most it can cost, not at ``-f_e.p = 0``: with friction the
+force of the step before points against the sliding before, so its perpendicular looks free, but
+sliding there turns the friction against the new motion within the step (a zig-zag along the
+obstacle that the observer counts at about ``mu f_n |p|`` a step).
 
 The slave's observer counts the target's motion against the contact force trapezoidally over the
 step, ``-(f_e(k) + f_e(k+1))/2 . dx``, so a touch counts the energy it stored in the contact (a
 force that only appears after the step would hide it). A touch is the one thing (P5) cannot
-foresee: it makes W_s dip below 0 by about half the force times the step. With W < 0, (P5) backs
-the target off (slowly, ``release_speed_m_s``, and keeping a light contact, ``contact_hold_N``) and
-the energy the contact gives back pays the debt at the port where it left (``repaid_J``) instead
-of going on to the master, where it would be counted a second time. The withheld displacement is
-not lost: the next sample's ``dx`` is measured from where the slave's target really is to the
-newest command, so the slave catches up with the master as soon as the
-energy the master puts in allows it (passivity-preserving drift compensation), at no more than
-the commanded speed plus ``catch_up_speed_m_s``.
+foresee: it makes W_s dip below 0 by about ``k d^2 / 2`` for a step ``d`` into an obstacle of
+stiffness ``k``. Out of contact the step the slave's catch-up adds to the commanded motion is
+therefore bounded so that a touch would cost no more than the budget plus ``touch_energy_J``:
+
+    |dx| <= |v_cmd| dt + min(catch_up dt, max(catch_up_min dt, d_t - |v_cmd| dt)),
+    d_t = sqrt(2 (W(k) + E_t) / k_t)                                                       (P7)
+
+(``touch_step_m``), with ``k_t = touch_stiffness_N_m`` the stiffness a touch shows, ``2 c / d^2``
+(``c`` the touch's count; measured on the contact trial's touches; a touch's own count is no
+estimate to learn from on line: the tip's lag behind its target adds force to a step of any
+length). The commanded motion itself is never
+held back out of contact (the slave follows the operator's own pace there), so a touch faster
+than ``d_t`` per step costs more. With W < 0, (P5) backs the target off (slowly,
+``release_speed_m_s``, never below a light contact, ``contact_hold_N``, at the stiffness ``k_t``)
+and the energy the contact gives back pays the debt at the port where it left (``repaid_J``)
+instead of going on to the master, where it would be counted a second time. The withheld
+displacement is not lost: the next sample's ``dx`` is measured from where the slave's target
+really is to the newest command, so the slave catches up with the master as soon as the energy
+the master puts in allows it (passivity-preserving drift compensation), at no more than the
+commanded speed plus ``catch_up_speed_m_s``.
 
 **The guidance fixture as a one-port.** The fixture ``f_a = -k_perp x_perp`` is a spring whose
 stiffness the DD model changes. With ``k`` constant it is passive: it gives back at most the energy
@@ -107,6 +129,15 @@ class PassivityConfig:
     # force is above contact_hold_N: the touch's excess is released, the contact is kept
     release_speed_m_s: float = 0.005
     contact_hold_N: float = 2.0
+    # out of contact the catch-up is bounded so that the step it makes could touch an obstacle of
+    # touch_stiffness_N_m for no more than the slave's W plus touch_energy_J (touch_step_m): a touch stores energy the observer only
+    # sees after the step, ~ k d^2 / 2 for a step d; but never below catch_up_min_speed_m_s, so a
+    # target that lags a master faster than that bound still catches up. 5 mJ: half the -0.01 J the
+    # observer must stay above (docs/passivity.md); 5e5 N/m: about the stiffest of the contact
+    # trial's touches (2 c / d^2: 2.5e5-5.5e5 N/m, the tool on SlaveConfig's obstacle contact)
+    touch_energy_J: float = 0.005
+    touch_stiffness_N_m: float = 5.0e5
+    catch_up_min_speed_m_s: float = 0.005
 
     def __post_init__(self):
         require_choice("method", self.method, METHODS)
@@ -115,6 +146,9 @@ class PassivityConfig:
         require_range("catch_up_speed_m_s", self.catch_up_speed_m_s, 0.0, 1.0)
         require_range("release_speed_m_s", self.release_speed_m_s, 0.0, 1.0)
         require_range("contact_hold_N", self.contact_hold_N, 0.0, 500.0)
+        require_range("touch_energy_J", self.touch_energy_J, 0.0, 1.0)
+        require_range("touch_stiffness_N_m", self.touch_stiffness_N_m, 1.0, 1e8)
+        require_range("catch_up_min_speed_m_s", self.catch_up_min_speed_m_s, 0.0, self.catch_up_speed_m_s)
         if not isinstance(self.fixture, bool):
             raise ConfigError("fixture", "must be true or false")
 
@@ -213,32 +247,60 @@ def damping_force(force_N, velocity_m_s, dt_s: float, allowed_J: float,
 
 
 def limit_displacement(displacement_m, force_N, allowed_J: float, hold_N: float = 0.0,
-                       release_m: float = math.inf) -> tuple[float, float, float]:
-    """The parallel controller (P5): ``(dx, dy, beta)``, the displacement whose work against the
-    environment, ``-f_e.dx'``, is at most ``allowed_J`` (the observer's W): the part of ``dx`` into
-    ``f_e`` is taken back by ``beta`` metres along ``f_e``.
+                       release_m: float = math.inf, stiffness_N_m: float | None = None) -> tuple[float, float, float]:
+    """The parallel controller (P5): ``(dx, dy, withheld_J)``, the displacement whose work against
+    the environment is at most ``allowed_J`` (the observer's W), and the work it kept back.
+
+    The work is bounded before the step with the force of the step before, ``f_e``, by (P5): along
+    ``f_e`` the displacement's part ``a`` (> 0: backing off) does ``-|f_e| a``; across ``f_e`` the force
+    may turn against the motion within the step (friction, whose direction follows the sliding), so
+    the part ``p`` across it is charged at ``|f_e| |p|``, the most it can cost. When the bound exceeds
+    ``allowed_J``, the backing off is kept and the motion into and across ``f_e`` is scaled down to
+    what ``allowed_J`` pays for.
 
     With W < 0 (a touch stored more energy in the contact than the master had put in) the target
     backs off along ``f_e``, at most ``release_m`` per step beyond the command, while the force is
-    above ``hold_N``: the touch's excess is taken back gently, and the contact is kept (a target that
-    lets go walks straight back into the obstacle once the force is gone: a tapping cycle). What the
-    contact gives back pays the port's debt (``ChannelPort.account``). ``beta = 0``: nothing withheld."""
+    above ``hold_N``, and (given ``stiffness_N_m``) by no more than takes a contact that stiff down
+    to ``hold_N``: the
+    touch's excess is taken back gently, and the contact is kept (a target that lets go walks
+    straight back into the obstacle once the force is gone: a tapping cycle). What the
+    contact gives back pays the port's debt (``ChannelPort.account``). ``withheld_J = 0``: nothing
+    withheld."""
     dx, dy = displacement_m
     fx, fy = force_N
     norm = math.hypot(fx, fy)
+    if norm == 0.0:
+        return dx, dy, 0.0
     if allowed_J < 0.0 and norm <= hold_N:
         allowed_J = 0.0
-    out_J = -(fx * dx + fy * dy)
-    if out_J <= allowed_J or norm == 0.0:
-        return dx, dy, 0.0
     ux, uy = fx / norm, fy / norm
-    beta = (out_J - allowed_J) / norm
-    along = dx * ux + dy * uy + beta  # the new displacement's part along f_e (> 0: backing off)
-    if along > release_m:
-        beta -= along - release_m
-    if beta <= 0.0:
+    along = dx * ux + dy * uy
+    px, py = dx - along * ux, dy - along * uy  # across f_e
+    back = along if along > 0.0 else 0.0
+    spend = norm * ((back - along) + math.hypot(px, py))  # into f_e and across it, at the most it costs
+    bound_J = spend - norm * back  # (P5)
+    if bound_J <= allowed_J:
         return dx, dy, 0.0
-    return dx + beta * ux, dy + beta * uy, beta
+    budget = allowed_J + norm * back
+    if budget > 0.0:  # keep the backing off, scale the rest down to the budget
+        s = budget / spend
+        into = along - back  # <= 0
+        nx, ny = back * ux + s * (into * ux + px), back * uy + s * (into * uy + py)
+        return nx, ny, bound_J - allowed_J
+    # a debt: no motion into or across f_e; back off to pay it, at most release_m per step
+    want = -allowed_J / norm
+    if stiffness_N_m is not None:
+        want = min(want, (norm - hold_N) / stiffness_N_m)
+    back_to = max(back, min(want, release_m))
+    return back_to * ux, back_to * uy, bound_J + norm * back_to
+
+
+def touch_step_m(allowed_J: float, touch_energy_J: float, stiffness_N_m: float) -> float:
+    """The longest step out of contact whose touch, were an obstacle of ``stiffness_N_m`` just
+    ahead, stores at most ``allowed_J + touch_energy_J`` (P7): ``d = sqrt(2 (W + E_t) / k)``, 0 when
+    the port's debt already takes ``touch_energy_J``."""
+    budget_J = allowed_J + touch_energy_J
+    return math.sqrt(2.0 * budget_J / stiffness_N_m) if budget_J > 0.0 else 0.0
 
 
 class FixturePort:

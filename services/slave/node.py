@@ -17,8 +17,10 @@ applies the newest command that has arrived and publishes ``slave/feedback``; ``
 
 Passivity (``services/common/passivity.py``): the slave owns the channel's slave port. Its observer
 counts the work of the target's motion against the measured contact force; with ``method = "tdpa"``
-its controller withholds the part of a command's motion into the contact that the energy the master
-put in does not cover (eq. P5), and the slave catches up as soon as it does.
+its controller withholds the part of a command's motion into and across the contact force that the
+energy the master put in does not cover (eq. P5), and the slave catches up as soon as it does; out
+of contact it bounds the catch-up so that a touch would cost no more than that energy plus
+``touch_energy_J`` (eq. P7).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import math
 
 from services.common import wire
 from services.common.node import Node
-from services.common.passivity import ChannelPort, PassivityConfig, limit_displacement
+from services.common.passivity import ChannelPort, PassivityConfig, limit_displacement, touch_step_m
 from services.common.task import Task
 
 from .sim import SlaveConfig, SlaveSim
@@ -47,7 +49,9 @@ class SlaveNode(Node):
         self.channel = ChannelPort()
         self._force = (0.0, 0.0)  # the contact force of the last step: the port's effort for the next
         self._catch_up_m = self.passivity.catch_up_speed_m_s * config.dt_s
+        self._catch_up_min_m = self.passivity.catch_up_min_speed_m_s * config.dt_s
         self._release_m = self.passivity.release_speed_m_s * config.dt_s
+        self._touch_k = self.passivity.touch_stiffness_N_m  # (P7)
         self.task = task
         self.sim = SlaveSim(config, task)
         self._command = None  # (position, seq, t_ns, recv_ns, velocity) of the newest command received
@@ -116,15 +120,20 @@ class SlaveNode(Node):
             if self._tdpa:  # eq. P5 on the motion this command asks of the target
                 fx, fy = self._force
                 dx, dy = position[0] - tx, position[1] - ty
-                reach = math.hypot(velocity[0], velocity[1]) * self.config.dt_s + self._catch_up_m
+                reach = math.hypot(velocity[0], velocity[1]) * self.config.dt_s
+                catch_up = self._catch_up_m
+                if fx == 0.0 and fy == 0.0:  # out of contact: a catch-up that could touch for no more than W + E_t (P7)
+                    pc = self.passivity
+                    catch_up = min(catch_up, max(self._catch_up_min_m, touch_step_m(
+                        channel.observed_J, pc.touch_energy_J, self._touch_k) - reach))
+                reach += catch_up
                 dist = math.hypot(dx, dy)
                 if dist > reach:  # at the commanded speed plus a margin: no jump into a contact
                     dx, dy = dx * reach / dist, dy * reach / dist
-                px, py, beta = limit_displacement((dx, dy), self._force, channel.observed_J,
-                                                  self.passivity.contact_hold_N, self._release_m)
-                if beta > 0.0:
-                    cx, cy = dx - px, dy - py
-                    withheld_J = -(fx * cx + fy * cy)
+                px, py, withheld_J = limit_displacement((dx, dy), self._force, channel.observed_J,
+                                                        self.passivity.contact_hold_N, self._release_m,
+                                                        self._touch_k)
+                cx, cy = dx - px, dy - py
                 position = (tx + px, ty + py)
             fb = self.sim.step(position)
         # the work of the target's motion this step (clamped, rate limited, latched: as applied)
