@@ -88,6 +88,9 @@ def test_limit_displacement_charges_the_motion_into_and_across_the_contact_force
     # a debt: no motion into or across, a back-off of at most release_m
     dx, dy, _ = limit_displacement((1e-3, 2e-3), force, allowed_J=-0.01, hold_N=2.0, release_m=1e-5)
     assert (dx, dy) == pytest.approx((-1e-5, 0.0))
+    # into a contact of stiffness k the force rises within the step: |f_e| a + k a^2 / 2 is allowed
+    dx, dy, _ = limit_displacement((-1e-3, 0.0), (2.0, 0.0), allowed_J=1e-3, stiffness_N_m=5e5)
+    assert 2.0 * -dx + 0.5 * 5e5 * dx * dx == pytest.approx(1e-3) and dy == 0.0
     # ... that never takes a contact of the given stiffness below hold_N (no tapping cycle)
     dx, _, _ = limit_displacement((0.0, 0.0), (-3.0, 0.0), -0.01, hold_N=2.0, release_m=1e-5, stiffness_N_m=5e5)
     assert dx == pytest.approx(-(3.0 - 2.0) / 5e5)

@@ -46,11 +46,14 @@ sample, against the measured force ``f_e`` (the environment's push on the tool, 
 before). With ``u = f_e / |f_e|``, ``a = dx.u`` (> 0: backing off) and ``p = dx - a u`` (across
 ``f_e``), the work the step may do against the environment is bounded by
 
-    c(dx) = |f_e| (|p| - a)                                                                (P5)
+    c(dx) = |f_e| (|p| + a-) + k_t a-^2 / 2 - (|f_e| a+ - k_t a+^2 / 2)                    (P5)
 
-and when ``c(dx) > W(k)`` the backing off ``a+ = max(a, 0)`` is kept and the rest scaled down,
-``dx' = a+ u + s (min(a, 0) u + p)`` with ``s`` such that ``c(dx') = W(k)``. Along ``f_e`` alone
-(``p = 0``) this is Hannaford & Ryu's parallel controller, ``-f_e.dx' = W``. The part across
+(``a- = max(-a, 0)`` into the force, ``a+ = max(a, 0)`` backing off, ``k_t`` the contact's
+stiffness, ``touch_stiffness_N_m``: the force rises within a step into the contact, and falls
+within one backing off, to 0 at most), and when ``c(dx) > W(k)`` the backing off is kept and the
+rest scaled down, ``dx' = a+ u + s (p - a- u)`` with ``s`` such that ``c(dx') = W(k)``. Along
+``f_e`` alone (``p = 0``) and without the force's change within the step (``k_t = 0``) this is
+Hannaford & Ryu's parallel controller, ``-f_e.dx' = W``. The part across
 ``f_e`` is charged at ``|f_e| |p|``, the most it can cost, not at ``-f_e.p = 0``: with friction the
 force of the step before points against the sliding before, so its perpendicular looks free, but
 sliding there turns the friction against the new motion within the step (a zig-zag along the
@@ -254,9 +257,11 @@ def limit_displacement(displacement_m, force_N, allowed_J: float, hold_N: float 
     The work is bounded before the step with the force of the step before, ``f_e``, by (P5): along
     ``f_e`` the displacement's part ``a`` (> 0: backing off) does ``-|f_e| a``; across ``f_e`` the force
     may turn against the motion within the step (friction, whose direction follows the sliding), so
-    the part ``p`` across it is charged at ``|f_e| |p|``, the most it can cost. When the bound exceeds
-    ``allowed_J``, the backing off is kept and the motion into and across ``f_e`` is scaled down to
-    what ``allowed_J`` pays for.
+    the part ``p`` across it is charged at ``|f_e| |p|``, the most it can cost; given the contact's
+    ``stiffness_N_m`` ``k``, the force's rise within a step into it, ``k a^2 / 2``, is charged too, and
+    a back-off gains only what the falling force gives. When the bound exceeds ``allowed_J``, the
+    backing off is kept and the motion into and across ``f_e`` is scaled down to what ``allowed_J``
+    pays for.
 
     With W < 0 (a touch stored more energy in the contact than the master had put in) the target
     backs off along ``f_e``, at most ``release_m`` per step beyond the command, while the force is
@@ -277,22 +282,29 @@ def limit_displacement(displacement_m, force_N, allowed_J: float, hold_N: float 
     along = dx * ux + dy * uy
     px, py = dx - along * ux, dy - along * uy  # across f_e
     back = along if along > 0.0 else 0.0
-    spend = norm * ((back - along) + math.hypot(px, py))  # into f_e and across it, at the most it costs
-    bound_J = spend - norm * back  # (P5)
+    into = back - along  # >= 0: the part into f_e
+    k = stiffness_N_m or 0.0
+    linear = norm * (into + math.hypot(px, py))  # into f_e and across it, at the most it costs
+    rise = 0.5 * k * into * into  # the force's rise within the step, into a contact of stiffness k
+
+    def gain(b):  # what backing off by b gains: the force falls within the step, to 0 at most
+        return norm * b - 0.5 * k * b * b if k * b < norm else 0.5 * norm * norm / k
+
+    gain_J = gain(back)
+    bound_J = linear + rise - gain_J  # (P5)
     if bound_J <= allowed_J:
         return dx, dy, 0.0
-    budget = allowed_J + norm * back
-    if budget > 0.0:  # keep the backing off, scale the rest down to the budget
-        s = budget / spend
-        into = along - back  # <= 0
-        nx, ny = back * ux + s * (into * ux + px), back * uy + s * (into * uy + py)
+    budget = allowed_J + gain_J
+    if budget > 0.0:  # keep the backing off, scale the rest down by s: rise s^2 + linear s = budget
+        s = 2.0 * budget / (linear + math.sqrt(linear * linear + 4.0 * rise * budget))
+        nx, ny = back * ux + s * (px - into * ux), back * uy + s * (py - into * uy)
         return nx, ny, bound_J - allowed_J
     # a debt: no motion into or across f_e; back off to pay it, at most release_m per step
     want = -allowed_J / norm
     if stiffness_N_m is not None:
         want = min(want, (norm - hold_N) / stiffness_N_m)
     back_to = max(back, min(want, release_m))
-    return back_to * ux, back_to * uy, bound_J + norm * back_to
+    return back_to * ux, back_to * uy, bound_J + gain(back_to)
 
 
 def touch_step_m(allowed_J: float, touch_energy_J: float, stiffness_N_m: float) -> float:
