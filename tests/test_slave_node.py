@@ -6,7 +6,7 @@ import pytest
 
 from services.common.bus import LinkConfig
 from services.common.memory_bus import MemoryBus
-from services.common.passivity import PassivityConfig
+from services.common.passivity import PassivityConfig, touch_step_m
 from services.common.task import Task
 from services.slave.node import SlaveNode
 from services.slave.sim import SlaveConfig
@@ -163,6 +163,11 @@ def test_resumed_commands_far_away_are_approached_at_the_speed_limit(rig_factory
     assert np.allclose(pos[-1], far, atol=1e-4)
     if method == "off":
         assert rig.node.summary()["rate_limited"] > 50
+    else:  # out of contact, with nothing from the master (W = 0): no faster than a touch may cost (P7)
+        p = PassivityConfig()
+        touch_m_s = touch_step_m(0.0, p.touch_energy_J, p.touch_stiffness_N_m) * config.physics_rate_hz
+        assert touch_m_s < 0.7 * limit_m_s  # the bound, not the catch-up speed, is what holds it
+        assert speed.max() < touch_m_s * 1.1
 
 
 def test_links_for_the_3d_view(rig_factory):
