@@ -72,9 +72,9 @@ therefore bounded so that a touch would cost no more than the budget plus ``touc
 (``touch_step_m``), with ``k_t = touch_stiffness_N_m`` the stiffness a touch shows, ``2 c / d^2``
 (``c`` the touch's count; measured on the contact trial's touches; a touch's own count is no
 estimate to learn from on line: the tip's lag behind its target adds force to a step of any
-length). The commanded motion itself is never
-held back out of contact (the slave follows the operator's own pace there), so a touch faster
-than ``d_t`` per step costs more. With W < 0, (P5) backs the target off (slowly,
+length). The commanded motion itself is never held back out of contact (the slave follows the
+operator's own pace there), so a touch faster than ``d_t`` per step costs more. With W < 0, (P5)
+backs the target off (slowly,
 ``release_speed_m_s``, never below a light contact, ``contact_hold_N``, at the stiffness ``k_t``)
 and the energy the contact gives back pays the debt at the port where it left (``repaid_J``)
 instead of going on to the master, where it would be counted a second time. The withheld
@@ -133,11 +133,12 @@ class PassivityConfig:
     release_speed_m_s: float = 0.005
     contact_hold_N: float = 2.0
     # out of contact the catch-up is bounded so that the step it makes could touch an obstacle of
-    # touch_stiffness_N_m for no more than the slave's W plus touch_energy_J (touch_step_m): a touch stores energy the observer only
-    # sees after the step, ~ k d^2 / 2 for a step d; but never below catch_up_min_speed_m_s, so a
-    # target that lags a master faster than that bound still catches up. 5 mJ: half the -0.01 J the
-    # observer must stay above (docs/passivity.md); 5e5 N/m: about the stiffest of the contact
-    # trial's touches (2 c / d^2: 2.5e5-5.5e5 N/m, the tool on SlaveConfig's obstacle contact)
+    # touch_stiffness_N_m for no more than the slave's W plus touch_energy_J (touch_step_m, P7): a
+    # touch stores energy the observer only sees after the step, ~ k d^2 / 2 for a step d; but
+    # never below catch_up_min_speed_m_s, so a target that lags a master faster than that bound
+    # still catches up. 5 mJ: half the -0.01 J the observer must stay above (docs/passivity.md);
+    # 5e5 N/m: about the stiffest of the contact trial's touches (2 c / d^2: 2.5e5-5.5e5 N/m, the
+    # tool on SlaveConfig's obstacle contact), also the stiffness (P5) prices a step into a contact at
     touch_energy_J: float = 0.005
     touch_stiffness_N_m: float = 5.0e5
     catch_up_min_speed_m_s: float = 0.005
@@ -266,11 +267,10 @@ def limit_displacement(displacement_m, force_N, allowed_J: float, hold_N: float 
     With W < 0 (a touch stored more energy in the contact than the master had put in) the target
     backs off along ``f_e``, at most ``release_m`` per step beyond the command, while the force is
     above ``hold_N``, and (given ``stiffness_N_m``) by no more than takes a contact that stiff down
-    to ``hold_N``: the
-    touch's excess is taken back gently, and the contact is kept (a target that lets go walks
-    straight back into the obstacle once the force is gone: a tapping cycle). What the
-    contact gives back pays the port's debt (``ChannelPort.account``). ``withheld_J = 0``: nothing
-    withheld."""
+    to ``hold_N``: the touch's excess is taken back gently, and the contact is kept (a target that
+    lets go walks straight back into the obstacle once the force is gone: a tapping cycle). What
+    the contact gives back pays the port's debt (``ChannelPort.account``). ``withheld_J = 0``:
+    nothing withheld."""
     dx, dy = displacement_m
     fx, fy = force_N
     norm = math.hypot(fx, fy)

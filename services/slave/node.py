@@ -51,7 +51,7 @@ class SlaveNode(Node):
         self._catch_up_m = self.passivity.catch_up_speed_m_s * config.dt_s
         self._catch_up_min_m = self.passivity.catch_up_min_speed_m_s * config.dt_s
         self._release_m = self.passivity.release_speed_m_s * config.dt_s
-        self._touch_k = self.passivity.touch_stiffness_N_m  # (P7)
+        self._touch_stiffness_N_m = self.passivity.touch_stiffness_N_m  # (P5, P7)
         self.task = task
         self.sim = SlaveSim(config, task)
         self._command = None  # (position, seq, t_ns, recv_ns, velocity) of the newest command received
@@ -122,17 +122,17 @@ class SlaveNode(Node):
                 dx, dy = position[0] - tx, position[1] - ty
                 reach = math.hypot(velocity[0], velocity[1]) * self.config.dt_s
                 catch_up = self._catch_up_m
-                if fx == 0.0 and fy == 0.0:  # out of contact: a catch-up that could touch for no more than W + E_t (P7)
-                    pc = self.passivity
-                    catch_up = min(catch_up, max(self._catch_up_min_m, touch_step_m(
-                        channel.observed_J, pc.touch_energy_J, self._touch_k) - reach))
+                if fx == 0.0 and fy == 0.0:  # out of contact: a catch-up whose touch costs at most W + E_t (P7)
+                    touch_m = touch_step_m(channel.observed_J, self.passivity.touch_energy_J,
+                                           self._touch_stiffness_N_m)
+                    catch_up = min(catch_up, max(self._catch_up_min_m, touch_m - reach))
                 reach += catch_up
                 dist = math.hypot(dx, dy)
                 if dist > reach:  # at the commanded speed plus a margin: no jump into a contact
                     dx, dy = dx * reach / dist, dy * reach / dist
                 px, py, withheld_J = limit_displacement((dx, dy), self._force, channel.observed_J,
                                                         self.passivity.contact_hold_N, self._release_m,
-                                                        self._touch_k)
+                                                        self._touch_stiffness_N_m)
                 cx, cy = dx - px, dy - py
                 position = (tx + px, ty + py)
             fb = self.sim.step(position)
