@@ -1,6 +1,8 @@
 """SlaveNode on the MemoryBus: feedback at the physics rate, following the delayed command, holding
 before the run and when commands stop, and the link poses for the 3D view."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -146,16 +148,28 @@ def test_holds_the_last_position_when_commands_stop(rig_factory):
     assert summary["stale_events"] == 1
 
 
-@pytest.mark.parametrize("method, limit_m_s", [("off", 0.2), ("tdpa", PassivityConfig().catch_up_speed_m_s)])
-def test_resumed_commands_far_away_are_approached_at_the_speed_limit(rig_factory, task, method, limit_m_s):
+def _tdpa_out_of_contact_m_s(rate_hz):
+    """With nothing from the master (W = 0) and no contact: the catch-up a touch may cost (P7), but
+    never below the catch-up floor."""
+    p = PassivityConfig()
+    return max(touch_step_m(0.0, p.touch_energy_J, p.touch_stiffness_N_m) * rate_hz, p.catch_up_min_speed_m_s)
+
+
+@pytest.mark.parametrize("method, offset_m", [("off", (0.08, 0.06)), ("tdpa", (0.008, 0.006))])
+def test_resumed_commands_far_away_are_approached_at_the_speed_limit(rig_factory, task, method, offset_m):
     """The sim's own rate limit (0.2 m/s here); with the passivity layer the target moves no faster
-    than the command's velocity (0 here) plus the catch-up speed (docs/passivity.md)."""
+    than the command's velocity (0 here) plus the catch-up, which out of contact is bounded by
+    what a touch may cost (P7, docs/passivity.md)."""
     config = SlaveConfig(max_command_speed_m_s=0.2)
+    limit_m_s = 0.2 if method == "off" else _tdpa_out_of_contact_m_s(config.physics_rate_hz)
+    if method == "tdpa":
+        assert limit_m_s < 0.5 * PassivityConfig().catch_up_speed_m_s  # the bound holds it, not the catch-up speed
     rig = rig_factory(config=config, stop_s=0.5, passivity=PassivityConfig(method=method))
     rig.bus.run(until_ns=int(1.5e9))  # stale by now
-    far = task.start_m + np.array([0.08, 0.06])
+    far = task.start_m + np.array(offset_m)
     rig.bus.timer(0.001, lambda _now: rig.command_pub.put({"position_m": far.tolist(), "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0}))
-    rig.bus.run(until_ns=int((1.5 + 1.5 * 0.2 / limit_m_s) * 1e9))
+    distance_m = math.dist(rig.node.sim.target_m, far)
+    rig.bus.run(until_ns=int((1.5 + 1.5 * distance_m / limit_m_s) * 1e9))
     fb = [s for s in rig.feedback if s.t_ns > 1.5e9]
     pos = np.array([s.fields["position_m"] for s in fb])
     speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) * config.physics_rate_hz
@@ -163,11 +177,6 @@ def test_resumed_commands_far_away_are_approached_at_the_speed_limit(rig_factory
     assert np.allclose(pos[-1], far, atol=1e-4)
     if method == "off":
         assert rig.node.summary()["rate_limited"] > 50
-    else:  # out of contact, with nothing from the master (W = 0): no faster than a touch may cost (P7)
-        p = PassivityConfig()
-        touch_m_s = touch_step_m(0.0, p.touch_energy_J, p.touch_stiffness_N_m) * config.physics_rate_hz
-        assert touch_m_s < 0.7 * limit_m_s  # the bound, not the catch-up speed, is what holds it
-        assert speed.max() < touch_m_s * 1.1
 
 
 def test_links_for_the_3d_view(rig_factory):

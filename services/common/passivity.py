@@ -136,10 +136,11 @@ class PassivityConfig:
     # touch_stiffness_N_m for no more than the slave's W plus touch_energy_J (touch_step_m, P7): a
     # touch stores energy the observer only sees after the step, ~ k d^2 / 2 for a step d; but
     # never below catch_up_min_speed_m_s, so a target that lags a master faster than that bound
-    # still catches up. 5 mJ: half the -0.01 J the observer must stay above (docs/passivity.md);
-    # 5e5 N/m: about the stiffest of the contact trial's touches (2 c / d^2: 2.5e5-5.5e5 N/m, the
-    # tool on SlaveConfig's obstacle contact), also the stiffness (P5) prices a step into a contact at
-    touch_energy_J: float = 0.005
+    # still catches up. 0 J: the catch-up may touch only for what the master put in (more lets a
+    # lagging slave catch up faster, at that much below 0 per touch); 5e5 N/m: about the stiffest
+    # of the contact trial's touches (2 c / d^2: 2.5e5-5.5e5 N/m, the tool on SlaveConfig's
+    # obstacle contact), also the stiffness (P5) prices a step into a contact at
+    touch_energy_J: float = 0.0
     touch_stiffness_N_m: float = 5.0e5
     catch_up_min_speed_m_s: float = 0.005
 
