@@ -52,6 +52,11 @@ class SlaveNode(Node):
         self._catch_up_min_m = self.passivity.catch_up_min_speed_m_s * config.dt_s
         self._release_m = self.passivity.release_speed_m_s * config.dt_s
         self._touch_stiffness_N_m = self.passivity.touch_stiffness_N_m  # (P5, P7)
+        # the commanded motion of one physics step: the newest command at a step can be one master
+        # period newer than at the step before (4 or 5 commands of a 1 kHz master per 240 Hz step)
+        self._command_period_ns = math.inf
+        self._command_window_s = config.dt_s
+        self._lagging = True  # the target is behind its command (the first command may be far)
         self.task = task
         self.sim = SlaveSim(config, task)
         self._command = None  # (position, seq, t_ns, recv_ns, velocity) of the newest command received
@@ -83,6 +88,11 @@ class SlaveNode(Node):
     # ------------------------------------------------------------------ inputs
     def _on_command(self, sample) -> None:
         self.counts["commands_received"] += 1
+        prev = self._command
+        if prev is not None and 0 < sample.t_ns - prev[2] < self._command_period_ns:
+            # the master's period, by its own clock (jitter and loss cannot shorten it)
+            self._command_period_ns = sample.t_ns - prev[2]
+            self._command_window_s = self.config.dt_s + self._command_period_ns / 1e9
         self._command = (sample.fields["position_m"], sample.seq, sample.t_ns, sample.recv_ns,
                          sample.fields["velocity_m_s"])
         self.channel.receive(sample.fields["energy_in_J"])
@@ -120,7 +130,10 @@ class SlaveNode(Node):
             if self._tdpa:  # eq. P5 on the motion this command asks of the target
                 fx, fy = self._force
                 dx, dy = position[0] - tx, position[1] - ty
-                reach = math.hypot(velocity[0], velocity[1]) * self.config.dt_s
+                # on its command, the target follows the master's own motion between two steps;
+                # behind it, what it makes up is the catch-up's, bounded below
+                window_s = self.config.dt_s if self._lagging else self._command_window_s
+                reach = math.hypot(velocity[0], velocity[1]) * window_s
                 catch_up = self._catch_up_m
                 if fx == 0.0 and fy == 0.0:  # out of contact: a catch-up whose touch costs at most W + E_t (P7)
                     touch_m = touch_step_m(channel.observed_J, self.passivity.touch_energy_J,
@@ -128,11 +141,14 @@ class SlaveNode(Node):
                     catch_up = min(catch_up, max(self._catch_up_min_m, touch_m - reach))
                 reach += catch_up
                 dist = math.hypot(dx, dy)
-                if dist > reach:  # at the commanded speed plus a margin: no jump into a contact
+                self._lagging = dist > reach
+                if self._lagging:  # at the commanded speed plus a margin: no jump into a contact
                     dx, dy = dx * reach / dist, dy * reach / dist
                 px, py, withheld_J = limit_displacement((dx, dy), self._force, channel.observed_J,
                                                         self.passivity.contact_hold_N, self._release_m,
                                                         self._touch_stiffness_N_m)
+                if withheld_J != 0.0:
+                    self._lagging = True
                 cx, cy = dx - px, dy - py
                 position = (tx + px, ty + py)
             fb = self.sim.step(position)
