@@ -41,6 +41,9 @@ class Rig:
         self.feedback, self.links = [], []
         self.bus.subscribe("slave/feedback", self.feedback.append)
         self.bus.subscribe("slave/links", self.links.append)
+        self.targets = []  # (t_ns, command_seq, the target the step drove to)
+        self.bus.subscribe("slave/feedback", lambda s: self.targets.append(
+            (s.t_ns, s.fields["command_seq"], self.node.sim.target_m)))
         self.start_ns, self.stop_ns = int(start_s * 1e9), int(stop_s * 1e9)
         self.bus.timer(0.001, self._tick)
         self.bus.call_at(int(run_s * 1e9), lambda _t: self.trial_pub.put(
@@ -111,6 +114,10 @@ def test_feedback_at_the_physics_rate_following_the_delayed_command(rig_factory)
     assert summary["commands_received"] > 3 * len(applied)  # 1 kHz in, 240 Hz applied
     assert summary["stale_steps"] == 0 and summary["clamped"] == 0 and summary["non_finite"] == 0
     assert summary["waiting_steps"] == 0  # commands flowed before the run
+    # caught up, the target is on its command at every step, though a 240 Hz step brings 4 or 5 of
+    # the 1 kHz master's commands (the passivity layer holds back only a target behind its command)
+    behind = [math.dist(target, rig.sent[seq][1]) for t_ns, seq, target in rig.targets if t_ns > 1.0e9]
+    assert len(behind) > 400 and max(behind) < 1e-9
 
 
 def test_waits_for_the_first_command_after_the_run(rig_factory, task):

@@ -69,8 +69,10 @@ therefore bounded so that a touch would cost no more than the budget plus ``touc
     |dx| <= |v_cmd| T + min(catch_up dt, max(catch_up_min dt, d_t - |v_cmd| T)),
     d_t = sqrt(2 (W(k) + E_t) / k_t)                                                       (P7)
 
-(``touch_step_m``; ``T = dt`` plus the master's period: the newest command at a step can be one
-master period newer than at the step before), with ``k_t = touch_stiffness_N_m`` the stiffness a touch shows, ``2 c / d^2``
+(``touch_step_m``; ``T``: for a target on its command, ``dt`` plus the master's period, the
+master's whole motion between two steps, as the newest command at a step can be one master period
+newer than at the step before; for a target behind it, ``dt``), with ``k_t =
+touch_stiffness_N_m`` the stiffness a touch shows, ``2 c / d^2``
 (``c`` the touch's count; measured on the contact trial's touches; a touch's own count is no
 estimate to learn from on line: the tip's lag behind its target adds force to a step of any
 length). The commanded motion itself is never held back out of contact (the slave follows the
