@@ -45,8 +45,16 @@ x-ddteleop: &ddteleop
     # the secure profile (docs/security.md): a certificate directory inside the container, e.g.
     # /runs/certs (ddteleop certs); then DDTELEOP_ROUTER must be tls/...; empty: plain tcp/
     DDTELEOP_SECURE: "${DDTELEOP_SECURE:-}"
+    # secure only: the router counts the access control's denials into this file; the conductor
+    # reads <out>/logs/router-audit.json into metrics.json (compose-smoke.sh sets it)
+    DDTELEOP_AUDIT_OUT: "${DDTELEOP_AUDIT_OUT:-}"
     DDTELEOP_RUN_ID: "${DDTELEOP_RUN_ID:-compose}"
 
+# The 1 kHz loops (master, slave, operator), the assist, the router and the conductor ask for SCHED_FIFO as
+# under the launcher (DDTELEOP_REALTIME_PRIORITY, 0: off). A non-root container process gets it
+# only up to its rtprio limit, which compose.realtime.yaml raises: add `-f compose.realtime.yaml`
+# where the Docker daemon may raise it (a root dockerd with CAP_SYS_RESOURCE). Without it each of
+# them says in its log that the priority was refused and runs at normal priority.
 # a trial's service: its container outlives the process until compose stops the stack
 # (scripts/compose-service.sh), so the conductor's exit is the one that ends it
 x-service: &service
@@ -59,7 +67,8 @@ x-service: &service
 services:
   router:
     <<: *ddteleop
-    command: ["router", "--listen", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}"]
+    command: ["router", "--listen", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       # its listener is up: a TCP connection, not a Zenoh session (0.33 s of CPU each, every 3 s
       # through the whole trial, made the unprioritised 1 kHz loops late)
@@ -74,7 +83,8 @@ services:
   master:
     <<: *service
     command: ["master", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/master.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/master.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "master"]
@@ -85,7 +95,8 @@ services:
   slave:
     <<: *service
     command: ["slave", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/slave.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/slave.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "slave"]
@@ -96,7 +107,8 @@ services:
   assist:
     <<: *service
     command: ["assist", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/assist.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/assist.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "assist"]
@@ -107,7 +119,8 @@ services:
   operator:
     <<: *service
     command: ["operator", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/operator.json"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/operator.json",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "operator"]
@@ -134,7 +147,8 @@ services:
     <<: *ddteleop
     entrypoint: ["ddteleop-service"]  # for its signal handling only: the conductor never lingers
     command: ["conduct", "--router", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--out", "/runs/${DDTELEOP_RUN_ID:-compose}"]
+              "--out", "/runs/${DDTELEOP_RUN_ID:-compose}",
+              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
     stop_grace_period: 30s  # a stopped trial still writes metrics.json
     depends_on:
       router:

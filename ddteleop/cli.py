@@ -51,7 +51,7 @@ def cmd_router(args) -> int:
     if args.realtime_priority:  # before the session opens: Zenoh's threads inherit it
         set_realtime(args.realtime_priority)
     connect = args.connect or [e.strip() for e in (args.connect_env or "").split(",") if e.strip()]
-    return run_router(args.listen, connect_endpoints=connect, secure=args.secure) or 0
+    return run_router(args.listen, connect_endpoints=connect, secure=args.secure, audit_out=args.audit_out) or 0
 
 
 def cmd_trial(args) -> int:
@@ -183,6 +183,10 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--realtime-priority", type=int, default=None, metavar="N",
                    help="SCHED_FIFO priority N (1-99) for the router's threads, if the OS allows it")
     add_secure_arg(p)
+    p.add_argument("--audit-out", metavar="FILE", default=_env("AUDIT_OUT"),
+                   help="under --secure: count the access control's denials (from Zenoh's trace log of it) "
+                        "into FILE, JSON; the launcher and compose-smoke.sh give DIR/logs/router-audit.json, "
+                        "which the conductor puts in metrics.json (docs/security.md) [DDTELEOP_AUDIT_OUT]")
     p.set_defaults(func=cmd_router, connect_env=_env("ROUTER_CONNECT"))  # a --connect given wins
 
     from services.common.process import add_common_args
@@ -202,11 +206,11 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
                    help="where the launcher's router listens (default tcp/127.0.0.1:7447, tls/ under --secure)")
     add_secure_arg(p)
     p.add_argument("--out", required=True, metavar="DIR", help="results directory (metrics.json, recording.rrd)")
-    p.add_argument("--connect", dest="viewer_url", metavar="URL", help="also stream the recording to a running Rerun viewer")
+    p.add_argument("--viewer-url", metavar="URL", help="also stream the recording to a running Rerun viewer")
     p.add_argument("--no-recorder", action="store_true", help="run without the Rerun recorder")
     p.add_argument("--presence-timeout", type=float, default=120.0, help="seconds to wait for every service (a loaded machine starts them slowly)")
     p.add_argument("--realtime-priority", type=int, default=10, metavar="N",
-                   help="run the router, master, operator, slave and the launcher under SCHED_FIFO priority N "
+                   help="run the router, master, operator, slave, assist and the launcher under SCHED_FIFO priority N "
                         "(1-99) if the OS allows it (else a warning, and normal priority): their ticks unaffected "
                         "by other load on the host. Default 10; 0: normal priority")
     p.add_argument("--zenoh-mode", choices=("client", "peer"), default=_env("ZENOH_MODE") or "peer",
@@ -226,6 +230,8 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--zenoh-mode", choices=("client", "peer"), default=_env("ZENOH_MODE") or "client",
                    help="join as the services do: client of the router, or peer with direct links [DDTELEOP_ZENOH_MODE]")
     p.add_argument("--presence-timeout", type=float, default=120.0, help="seconds to wait for every service")
+    p.add_argument("--realtime-priority", type=int, default=0, metavar="N",
+                   help="the conductor's loop under SCHED_FIFO priority N (1-99) if the OS allows it; 0 (default): normal")
     p.set_defaults(func=lambda a: __import__("ddteleop.launch", fromlist=["cmd_conduct"]).cmd_conduct(a))
 
     add_probe_parser(sub)
@@ -253,7 +259,48 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p = sub.add_parser("certs", help="make the secure profile's certificate authority and certificates")
     add_certs_args(p)
     p.set_defaults(func=lambda a: __import__("ddteleop.certs", fromlist=["main"]).main(a))
+    p = sub.add_parser("schema", help="the wire schema: markdown (docs/wire.md), or JSON Schema with --json")
+    p.add_argument("--json", action="store_true", help="JSON Schema (draft 2020-12), for clients in other languages")
+    p.add_argument("--out", metavar="FILE", help="write it here (default: standard output)")
+    p.set_defaults(func=cmd_schema)
     return parser
+
+
+def cmd_schema(args) -> int:
+    from services.common import wire
+
+    if args.json:
+        import json
+
+        from services.common.wire_schema import json_schema
+
+        text = json.dumps(json_schema(), indent=2) + "\n"
+    else:
+        text = wire.wire_markdown()
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+# the modules of pyproject.toml's extras (module: (extra, distribution)); the core is zenoh, numpy
+# and msgpack (tests/test_install.py holds this to pyproject.toml)
+EXTRA_OF_MODULE = {
+    "pybullet": ("sim", "pybullet"),
+    "rerun": ("record", "rerun-sdk"),
+    "pyarrow": ("record", "pyarrow"),
+    "scipy": ("study", "scipy"),
+    "statsmodels": ("study", "statsmodels"),
+    "dtaidistance": ("study", "dtaidistance"),
+    "matplotlib": ("study", "matplotlib"),
+    "tqdm": ("study", "tqdm"),
+    "distributed": ("study", "distributed"),
+    "dask": ("study", "distributed"),
+    "bokeh": ("study", "bokeh"),
+    "pandas": ("study", "pandas"),
+    "cryptography": ("certs", "cryptography"),
+}
 
 
 def main(argv=None) -> int:
@@ -269,6 +316,13 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"ddteleop: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        extra = EXTRA_OF_MODULE.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"ddteleop {args.command}: needs {exc.name}, which the [{extra[0]}] extra installs "
+              f"(pip install 'ddteleop[{extra[0]}]', or '.[all]' from a clone)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -19,9 +19,10 @@ import threading
 import time
 from pathlib import Path
 
+from services.common import signals
 from services.common.config import ConfigError
 from services.common.host_noise import HostNoiseProbe, allowance_ms, degradation
-from services.common.liveness import failure_record
+from services.common.liveness import ROUTER, failure_record
 from services.common.orphans import die_with_parent, stop_processes
 from services.common.process import END_ACK_MAX_S
 
@@ -36,8 +37,13 @@ MAX_HOST_EXCUSE_S = 20.0  # ... plus what the host's own lateness excuses (allow
 RECORDER_GRACE_S = 20.0  # the recorder also flushes and closes recording.rrd
 TOKEN_CHECK_NS = 100_000_000  # after a token's loss, look for the process's exit this often ...
 REAP_WAIT_NS = 2_000_000_000  # ... for this long, before blaming the token alone
+ROUTER_AUDIT = "router-audit.json"  # in logs/: the secure router's denial counts (services/common/zenoh_audit.py)
 SUMMARY_WAIT_S = 2.0  # a summary is written before the token goes; allow for a slow file system
-REALTIME_SERVICES = ("master", "operator", "slave")  # the 1 kHz loops and the physics (--realtime-priority)
+# under --realtime-priority: the 1 kHz loops, the physics, and the assist, which closes the k-perp
+# loop (light, ~0.1 core): at normal priority a busy host starved it for seconds, its inbox 2,000
+# samples behind, until its presence token was lost and the trial failed. The recorder stays at
+# normal priority: it may use what is left, and is allowed to fall behind (docs/recorder.md).
+REALTIME_SERVICES = ("master", "operator", "slave", "assist")
 class Children:
     """The launcher's child processes; all of them are stopped by ``stop_all``."""
 
@@ -132,7 +138,7 @@ def _read_summaries(summaries: Path, services, wait_s: float = 0.0) -> dict:
 
 def conduct(config, out: Path, router: str, services, *, presence_timeout_s: float, abort=None,
             bus_factory=None, exited=None, kill=None, realtime_priority: int | None = None,
-            zenoh_mode: str = "client", secure: str | None = None) -> tuple[int, dict]:
+            zenoh_mode: str = "client", secure: str | None = None, router_pid: int | None = None) -> tuple[int, dict]:
     """Run one trial with services that are already starting (by the launcher or by compose).
 
     Waits for every service's liveliness token, runs the ``Conductor``, ends the trial, then waits
@@ -142,7 +148,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     ``abort()`` returning a message does the same (the launcher reports a dead child that way, with
     its exit code). A service whose heartbeat stops while its token stays is hung: the trial stops
     for it too (unless it was starved of CPU: ``liveness.RunQueueWait``), and ``kill(service)`` (the
-    launcher's) ends its process at once; ``failure`` in the metrics is a
+    launcher's) ends its process at once. The router is watched by its answers to an admin-space
+    probe (``router_pid``: its process, if ours); ``failure`` in the metrics is a
     ``liveness.failure_record``. SIGINT/SIGTERM during the trial stop it in order (the ``stop``
     sample goes out, the services exit by themselves) and give status 130. ``secure``: the secure profile's
     certificate directory; the conductor's session holds the ``conductor`` certificate.
@@ -223,6 +230,9 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
                 conductor.fail(**why)
 
         bus.watch_presence(on_presence)
+        bus.watch_router(conductor.heard_router, conductor.liveness_config.heartbeat_period_s)
+        if router_pid is not None:  # so a router silent for want of CPU is excused like a service
+            conductor.local_pids[ROUTER] = router_pid
         bus.timer(0.1, watch)
         waited = wait_for_presence(bus, services, timeout_s=presence_timeout_s, abort=lambda: bool(abort and abort()))
         log.info("all of %s present after %.2f s", ", ".join(services), waited)
@@ -292,6 +302,8 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
         bus.close()
     metrics["bus"] = "zenoh"
     metrics["zenoh"] = {"mode": zenoh_mode, "peer_links_max": peer_links[0], "secure": bool(secure)}
+    if secure:
+        metrics["zenoh"]["router_denials"] = _router_denials(out / "logs" / ROUTER_AUDIT)
     metrics["exit_delay_s"] = exit_delays  # process exit (launcher) or token loss (compose), after the stop
     metrics["exit_measured_by"] = "process exit" if exited else "presence token loss"
     metrics["token_gone_s"] = token_delays
@@ -321,6 +333,41 @@ def conduct(config, out: Path, router: str, services, *, presence_timeout_s: flo
     return 0, metrics
 
 
+def _router_denials(path: Path) -> dict | None:
+    """The secure router's access-control denials (``ddteleop router --audit-out``, written every
+    0.5 s while it runs), or None if it wrote none (a router not started so, or on another host)."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _final_router_denials(out: Path) -> None:
+    """metrics.json's ``zenoh.router_denials`` from the count the router wrote as it exited: the
+    conductor's copy is what the router had read of its log at the trial's end, which on a busy
+    host can be seconds behind."""
+    from .trial import write_metrics
+
+    path = out / "metrics.json"
+    final = _router_denials(out / "logs" / ROUTER_AUDIT)
+    try:
+        metrics = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    if final is not None and "zenoh" in metrics:
+        metrics["zenoh"]["router_denials"] = final
+        write_metrics(path, metrics)
+
+
+def _realtime_priority(n: int | None) -> int | None:
+    """A ``--realtime-priority`` flag's value: None for 0 (normal priority), else 1-99 or ``ConfigError``."""
+    if not n:
+        return None
+    if not 1 <= n <= 99:
+        raise ConfigError("realtime_priority", f"must be in [1, 99], or 0 for normal priority; got {n}")
+    return n
+
+
 def cmd_conduct(args) -> int:
     """``ddteleop conduct``: the trial's conductor alone, for services started elsewhere (compose).
 
@@ -337,20 +384,20 @@ def cmd_conduct(args) -> int:
     def on_signal(signum, frame):
         signalled.append(signal.Signals(signum).name)
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    restore = signals.install(on_signal)
     try:
         status, _ = conduct(config, Path(args.out), router_endpoint(args), services,
                             presence_timeout_s=args.presence_timeout,
                             abort=lambda: failure_record("interrupted", f"interrupted ({signalled[0]})") if signalled else None,
-                            zenoh_mode=args.zenoh_mode, secure=args.secure)
+                            zenoh_mode=args.zenoh_mode, secure=args.secure,
+                            realtime_priority=_realtime_priority(args.realtime_priority))
     except TimeoutError:
         if not signalled:
             raise
         print(f"ddteleop conduct: interrupted ({signalled[0]}) before the trial started", file=sys.stderr)
         return 130
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore()
     return status
 
 
@@ -413,17 +460,15 @@ def launch(args) -> int:
                                   name, after)
         return None
 
-    rt = getattr(args, "realtime_priority", None) or None
-    if rt is not None and not 1 <= rt <= 99:  # before any process starts, as every other bad parameter
-        raise ConfigError("realtime_priority", f"must be in [1, 99], or 0 for normal priority; got {rt}")
+    rt = _realtime_priority(getattr(args, "realtime_priority", None))  # before any process starts
     zenoh_mode = getattr(args, "zenoh_mode", None) or "peer"
-    old_int = signal.signal(signal.SIGINT, on_signal)
-    old_term = signal.signal(signal.SIGTERM, on_signal)
+    restore = signals.install(on_signal)
     status = 1
     try:
         rt_argv = ["--realtime-priority", str(rt)] if rt else []
         secure_argv = ["--secure", str(Path(secure).resolve())] if secure else []
-        router = children.start("router", py + ["router", "--listen", args.router] + rt_argv + secure_argv)
+        audit_argv = ["--audit-out", str(summaries / ROUTER_AUDIT)] if secure else []
+        router = children.start("router", py + ["router", "--listen", args.router] + rt_argv + secure_argv + audit_argv)
         wait_port(port, router, 10.0, host=host)
         # the recorder first, and present before anyone else starts: the operator and the slave
         # publish from their start (zero force, holding feedback), and the recording must hold
@@ -444,7 +489,7 @@ def launch(args) -> int:
         children.watch()
         status, _ = conduct(config, out, args.router, services, presence_timeout_s=args.presence_timeout, abort=abort,
                             exited=lambda: dict(children.exited_at), kill=children.kill, realtime_priority=rt,
-                            zenoh_mode=zenoh_mode, secure=secure)
+                            zenoh_mode=zenoh_mode, secure=secure, router_pid=router.pid)
     except (ChildDied, TimeoutError) as exc:
         what = "interrupted (Ctrl-C) before the trial started" if interrupted["flag"] else str(exc)
         print(f"ddteleop launch: {what}", file=sys.stderr)
@@ -454,8 +499,9 @@ def launch(args) -> int:
             print(f"ddteleop launch: {name} died ({_exit_text(code)}); last lines of {children.log_dir / name}.log:\n"
                   f"{children.tail(name)}", file=sys.stderr)
         children.stop_all()
-        signal.signal(signal.SIGINT, old_int)
-        signal.signal(signal.SIGTERM, old_term)
+        restore()
+    if secure:
+        _final_router_denials(out)
     if interrupted["flag"] or status == 130:
         return 130
     return status

@@ -2,6 +2,8 @@
 # By hand, not in CI: build the image and run one whole trial with compose, for real.
 #
 #   bash scripts/compose-smoke.sh                      # the defaults: condition nP, no delay, one lap
+#   bash scripts/compose-smoke.sh --secure             # the same in the secure profile (docs/security.md)
+#   bash scripts/compose-smoke.sh --realtime           # with compose.realtime.yaml: the loops' rtprio limit raised
 #   DDTELEOP_CONDITION=Tk DDTELEOP_DELAY_MS=50 DDTELEOP_DURATION=20 bash scripts/compose-smoke.sh
 #   bash scripts/compose-smoke.sh --two-hosts          # docs/deploy.md's multi-host split, on loopback
 #   bash scripts/compose-smoke.sh --two-hosts --plain  # the same without the secure profile
@@ -11,6 +13,7 @@
 # router on its own free port, DDTELEOP_DELAY_MS 50 unless set; b's output goes to <run>/host-b.log.
 # It uses the secure profile as the recipe does (docs/security.md): certificates made by the image's
 # `ddteleop certs` in <run>/certs, DDTELEOP_SECURE=/runs/<run-id>/certs, every endpoint tls/.
+# --secure: the single-host trial in that profile too (it stays plain by default, as on the launcher).
 #
 # Builds with `docker-compose build` (or `docker compose` v2; COMPOSE="docker compose" to choose),
 # runs `up --abort-on-container-exit --exit-code-from conductor` under its own project name, on a
@@ -27,8 +30,10 @@ secure=0
 for arg in "$@"; do
   case "$arg" in
     --two-hosts) two_hosts=1; secure=1 ;;
+    --secure) secure=1 ;;
     --plain) plain=1 ;;
-    *) echo "usage: bash scripts/compose-smoke.sh [--two-hosts [--plain]]" >&2; exit 2 ;;
+    --realtime) realtime=1 ;;
+    *) echo "usage: bash scripts/compose-smoke.sh [--secure | --two-hosts [--plain]] [--realtime]" >&2; exit 2 ;;
   esac
 done
 [ "${plain:-0}" = 1 ] && secure=0
@@ -45,6 +50,7 @@ else
   echo "compose-smoke: neither docker-compose nor docker compose found" >&2
   exit 2
 fi
+[ "${realtime:-0}" = 1 ] && compose+=(-f compose.yaml -f compose.realtime.yaml)
 py=python3
 [ -x .venv/bin/python ] && py=.venv/bin/python
 
@@ -80,6 +86,7 @@ if [ "$secure" = 1 ]; then
   # made inside the image, as the containers' user: they can read their keys
   "${compose[@]}" run --rm --no-deps --entrypoint ddteleop router certs "/runs/$DDTELEOP_RUN_ID/certs" >&2
   export DDTELEOP_SECURE=/runs/$DDTELEOP_RUN_ID/certs
+  export DDTELEOP_AUDIT_OUT=/runs/$DDTELEOP_RUN_ID/logs/router-audit.json  # the conductor reads it
   say "secure profile: certificates in $run/certs"
 fi
 
@@ -103,6 +110,7 @@ else
   say "host a: router $router_a; host b: router $router_b linked to $router_a; delay $DDTELEOP_DELAY_MS ms"
   # host b, the slave side: its router connects to host a's; the slave's container exits with it
   COMPOSE_PROJECT_NAME=$project-b DDTELEOP_ROUTER=$router_b DDTELEOP_ROUTER_CONNECT=$router_a DDTELEOP_LINGER=0 \
+    DDTELEOP_AUDIT_OUT=${DDTELEOP_AUDIT_OUT:+/runs/$DDTELEOP_RUN_ID/logs/router-b-audit.json} \
     "${compose[@]}" up --abort-on-container-exit --exit-code-from slave router slave >"$run/host-b.log" 2>&1 &
   host_b=$!
   # host a, the master side, and the trial
@@ -130,11 +138,23 @@ if [ -s "$run/metrics.json" ]; then
 import json, sys
 m = json.load(open(sys.argv[1]))
 loop, meas = m.get("loop", {}), m.get("measures", {})
+z = m.get("zenoh") or {}
+if z.get("secure"):
+    d = z.get("router_denials")
+    print(f"compose-smoke: secure profile; the router's access-control denials: "
+          f"{d['denied'] if d else 'none written (no DDTELEOP_AUDIT_OUT)'}")
 print(f"compose-smoke: trial: condition {m.get('condition')}, {m.get('duration_s', 0):.1f} s, "
       f"{m.get('laps', 0):.2f} laps ({m.get('end_reason')}); failure: {(m.get('failure') or {}).get('message')}")
 print(f"compose-smoke: master samples {loop.get('master_samples')}, late share {loop.get('late_share')}, "
       f"round trip p50 {loop.get('round_trip_p50_ms')} ms (requested {loop.get('requested_round_trip_ms')} ms), "
       f"RMS on path {meas.get('rms_on_path_m')} m; exits after the stop {m.get('exit_delay_s')} s")
+granted = {}
+for name in ("router", "master", "slave", "operator"):
+    try:
+        granted[name] = json.load(open(f"{sys.argv[1].rsplit('/', 1)[0]}/logs/{name}.json")).get("realtime")
+    except (OSError, ValueError):
+        pass
+print(f"compose-smoke: real-time priority granted: {granted or 'not reported'}")
 host, bad = m.get("host") or {}, m.get("degraded")
 print(f"compose-smoke: host: plain-sleeper periods lost {host.get('sleep_late_share')}, "
       f"CPU busy {host.get('cpu_busy_share')}")

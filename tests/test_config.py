@@ -53,6 +53,12 @@ def test_toml_file_and_overrides(tmp_path):
     ('trial.condition="XX"', "trial.condition"),
     ("admittance.no_such_thing=1", "admittance.no_such_thing"),
     ("nosection.x=1", "nosection"),
+    # a value of the wrong kind, from a file or a flag
+    ("trial.session=5", "trial.session"),
+    ('trial.laps="two"', "trial.laps"),
+    ("trial.subject=true", "trial.subject"),
+    ("master.render_contact_force=1", "master.render_contact_force"),
+    ("dd.mu=[1, 2]", "dd.mu"),
 ])
 def test_impossible_values_name_the_parameter(override, parameter):
     with pytest.raises(ConfigError) as exc:
@@ -86,3 +92,24 @@ def test_a_subject_is_the_same_person_whatever_the_trial_seed():
     c = load_config(overrides=["trial.subject=3", "trial.population_seed=5"]).subject_params()
     assert a == b
     assert a != c
+
+
+def test_plain_makes_json_of_what_metrics_summaries_and_configs_hold():
+    import dataclasses
+    import json
+    import math
+
+    import numpy as np
+
+    from services.common.plain import plain
+
+    @dataclasses.dataclass
+    class Part:
+        gains: tuple = (1.0, 2)
+        name: str = "x"
+
+    got = plain({"part": Part(), 3: np.float64(0.5), "arr": np.arange(3), "n": np.int64(7), "nan": math.nan,
+                 "nested": [(1, np.bool_(True))], "other": object})
+    assert got["part"] == {"gains": [1.0, 2], "name": "x"} and got["3"] == 0.5 and got["arr"] == [0, 1, 2]
+    assert type(got["n"]) is int and got["nested"] == [[1, True]] and got["other"] == repr(object)
+    assert math.isnan(got["nan"]) and math.isnan(json.loads(json.dumps(got))["nan"])

@@ -5,7 +5,10 @@ join it as clients (every sample through the router, whose access control decide
 (direct TLS links after they meet, so each receiving session's own access control decides). Each
 session holds one identity's certificate, as a service would. What a session must not get is
 checked against what it does get on the same link: an allowed sample sent after the denied ones
-arrives, so the denied ones were not merely late.
+arrives, so the denied ones were not merely late. The router's own count of what it denied
+(``--audit-out``) is checked against what was sent. In the whole-trial intrusion, the slave's tip
+is compared with a replay of its inputs through a fresh slave node (``replay_slave``): the run
+without the intruder, with the same inputs.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from services.common.zenoh_secure import IDENTITIES, MAX_MESSAGE_BYTES, apply_se
 pytestmark = pytest.mark.zenoh
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = "sec"
+BLOCK = zenoh.CongestionControl.BLOCK
 WAIT_S = 10.0  # generous: what must arrive is waited for, never what must not
 
 
@@ -44,11 +48,13 @@ def certs(tmp_path_factory):
     return d
 
 
-def _start_router(certs, log_dir):
+def _start_router(certs, log_dir, audit_out=None):
     port = free_port()
     log = open(log_dir / "router.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "ddteleop.cli", "router", "--secure", str(certs),
-                             "--listen", f"tls/127.0.0.1:{port}"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+                             "--listen", f"tls/127.0.0.1:{port}",
+                             *(["--audit-out", str(audit_out)] if audit_out else [])],
+                            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     log.close()
     return proc, port
 
@@ -237,6 +243,17 @@ def test_only_each_identity_may_put_its_own_keys(sessions, mode):
 
 
 @pytest.mark.parametrize("mode", ["client", "peer"])
+def test_only_the_conductor_may_ask_the_routers_admin_space(sessions, mode):
+    """The conductor's liveness probe of the router (ZenohBus.watch_router) is answered; the same
+    question from any other certificate is not."""
+    from services.common.zenoh_config import ROUTER_PROBE_KEY
+
+    answers = {identity: sum(1 for r in sessions.join(identity, mode).get(ROUTER_PROBE_KEY, timeout=2.0) if r.ok)
+               for identity in ("conductor", "operator", "master", "recorder")}
+    assert answers == {"conductor": 1, "operator": 0, "master": 0, "recorder": 0}, answers
+
+
+@pytest.mark.parametrize("mode", ["client", "peer"])
 def test_presence_tokens_only_under_ones_own_name(certs, own_router, mode):
     sessions = Sessions(certs, own_router)
     try:
@@ -287,8 +304,49 @@ def test_oversize_payloads_are_dropped_at_the_transport(sessions, mode):
     assert [n for k, n in heard.got if k == "master/command"] == [wire.MAX_PAYLOAD_BYTES]
 
 
-def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sessions, tmp_path):
-    # signed by our authority, but its name is no identity of the policy: the default, deny, applies
+def test_the_router_counts_each_denial_by_certificate_name(certs, tmp_path):
+    # zenoh_audit reads the router's access-control trace: every denied message counted once, none
+    # of the denials Zenoh computes when it fills a key's cache (the subscriber's declaration here);
+    # a certificate of no identity's are not in the trace (docs/security.md, "What stays open")
+    audit_out = tmp_path / "audit.json"
+    proc, port = _start_router(certs, tmp_path, audit_out)
+    sessions = Sessions(certs, f"tls/127.0.0.1:{port}")
+    try:
+        wait_port(port, proc)
+        heard = Heard(sessions.join("slave", "client"))
+        intruder = sessions.join("operator", "client")
+        wait_route(intruder, heard, "operator/probe")
+        for _ in range(50):
+            intruder.put(key("master/command"), b"evil", congestion_control=BLOCK)
+        for _ in range(5):
+            intruder.delete(key("slave/feedback"), congestion_control=BLOCK)
+        token = intruder.liveliness().declare_token(wire.presence_key(SESSION, "slave"))
+        stranger = stranger_session(certs, f"tls/127.0.0.1:{port}", tmp_path)  # matches no subject:
+        sessions.open.append(stranger)  # denied by the default, of which Zenoh logs nothing
+        for _ in range(20):
+            stranger.put(key("master/command"), b"evil", congestion_control=BLOCK)
+        intruder.put(key("operator/last"), b"ok")
+        heard.wait_for("operator/last")
+        assert heard.keys() == {"operator/probe", "operator/last"}
+        token.undeclare()
+    finally:
+        sessions.close()
+        _stop(proc)
+    audit = json.loads(audit_out.read_text())
+    assert audit["denied"] == {"operator": {"Liveliness Token (ingress)": 1,
+                                            "Delete (ingress)": 5, "Put (ingress)": 50}}, audit
+    assert audit["denied_total"] == 56
+
+
+def test_the_audit_needs_the_secure_profile(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "ddteleop.cli", "router", "--listen", "tcp/127.0.0.1:0",
+                          "--audit-out", str(tmp_path / "a.json")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "--secure" in out.stderr, out
+
+
+def stranger_session(certs, router: str, tmp_path):
+    """A client session with a certificate of our authority whose name is no identity of the policy."""
     from cryptography import x509
     from cryptography.hazmat.primitives import serialization
 
@@ -299,15 +357,18 @@ def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sess
     key_, cert = _make_leaf("stranger", ca_key, ca_cert, ["127.0.0.1", "localhost"], 1)
     d = tmp_path / "stranger"
     d.mkdir()
-    for name in ("ca.pem",):
-        (d / name).write_bytes((certs / name).read_bytes())
     (d / "stranger.key").write_bytes(_key_pem(key_))
     (d / "stranger.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    conf = zenoh_config(mode="client", connect=[sessions.router])
+    conf = zenoh_config(mode="client", connect=[router])
     conf.insert_json5("transport/link/tls", json.dumps({
-        "root_ca_certificate": str(d / "ca.pem"), "connect_certificate": str(d / "stranger.pem"),
+        "root_ca_certificate": str(certs / "ca.pem"), "connect_certificate": str(d / "stranger.pem"),
         "connect_private_key": str(d / "stranger.key"), "enable_mtls": True}))
-    stranger = zenoh.open(conf)  # the link opens: the certificate is valid
+    return zenoh.open(conf)  # the link opens: the certificate is valid
+
+
+def test_a_certificate_of_another_name_gets_nothing_and_puts_nothing(certs, sessions, tmp_path):
+    # signed by our authority, but its name is no identity of the policy: the default, deny, applies
+    stranger = stranger_session(certs, sessions.router, tmp_path)
     sessions.open.append(stranger)
     got = Heard(stranger)
     recorder = sessions.join("recorder", "client")
@@ -331,14 +392,15 @@ SEED = 7
 
 
 class Observer:
-    """A session with the recorder's certificate (or plain) that keeps the slave's tip per
-    ``command_seq`` (the master command it had applied) and the master's latest state."""
+    """A session with the recorder's certificate (or plain) that keeps every ``slave/feedback``
+    (by seq: the tip and the master command it had applied), every ``master/command`` (by seq and
+    send time) and the master's latest state."""
 
     def __init__(self, run, certs):
         kw = {"secure": str(certs), "identity": "recorder"} if certs else {}
         self.zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], **kw))
-        self.tip: dict[int, tuple[float, float]] = {}
-        self.command: dict[int, tuple[float, float]] = {}  # the master's, by seq
+        self.feedback: dict[int, tuple[int, dict]] = {}  # the slave's, seq -> (t_ns, fields)
+        self.commands: dict[tuple[int, int], dict] = {}  # every master/command heard, (seq, t_ns) -> fields
         self.publishers: dict[str, set] = {}
         self.master = None
         self.subs = [self.zs.declare_subscriber(wire.key(run.session, s), self._on)
@@ -347,57 +409,116 @@ class Observer:
     def _on(self, sample):
         stream = str(sample.key_expr).split("/", 2)[2]
         try:
-            _, publisher, seq, _, f = wire.decode_sample(stream, sample.payload.to_bytes())
+            _, publisher, seq, t_ns, f = wire.decode_sample(stream, sample.payload.to_bytes())
         except wire.WireError:
             return
         self.publishers.setdefault(stream, set()).add(publisher)
-        if stream == "slave/feedback" and f["command_seq"] >= 0:
-            self.tip[f["command_seq"]] = tuple(f["position_m"])
+        if stream == "slave/feedback":
+            self.feedback[seq] = (t_ns, f)
         elif stream == "master/state":
-            self.master = f
-        elif stream == "master/command" and publisher == "master":
-            self.command[seq] = tuple(f["position_m"])
+            self.master = (seq, f)
+        elif stream == "master/command":
+            self.commands[(seq, t_ns)] = f
 
     def tracking_m(self):
         """The slave's tip's distance from the master's command it reports applying, per feedback."""
-        return np.array([math.dist(tip, self.command[k]) for k, tip in self.tip.items() if k in self.command])
+        out = []
+        for _, f in self.feedback.values():
+            cmd = self.commands.get((f["command_seq"], f["command_t_ns"]))
+            if cmd is not None:
+                out.append(math.dist(f["position_m"], cmd["position_m"]))
+        return np.array(out)
 
     def close(self):
         self.zs.close()
 
 
-def intrude(run, certs, observer: Observer, sent: dict) -> None:
+def intrude(run, certs, observer: Observer, sent: dict, stop: bool = True) -> None:
     """The operator's certificate in the wrong hands: for INTRUSION_S at 1 kHz, valid commands 10 cm
-    off the path (the master's desired point, 0.1 m across), a ``launcher/trial`` stop, and
-    oversize payloads on every key."""
-    zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], secure=str(certs), identity="operator"))
+    off the path (the master's desired point, 0.1 m across) that claim to be the master's, numbered
+    ahead of its own (so a slave that let them in would follow them and drop the master's as
+    stale), and a ``launcher/trial`` stop, each put waiting for room on its link (so they reach the
+    router), then oversize payloads on every key. ``sent["keys"]``: the (seq, t_ns) of every
+    command it sent."""
+    kw = {"secure": str(certs), "identity": "operator"} if certs else {}  # plain: the control, by hand
+    zs = zenoh.open(zenoh_config(mode="client", connect=[run.router], **kw))
     try:
-        head = {"publisher": "intruder", "seq": 0, "t_ns": 0}
+        head = {"publisher": "launcher", "seq": 1, "t_ns": time.time_ns()}
         stop_sample = wire.encode("launcher/trial", head, {**wire.example("launcher/trial"), "state": "stop",
                                                           "reason": "intruder"})
-        zs.put(wire.key(run.session, "launcher/trial"), stop_sample)
+        if stop:  # (the plain control, by hand, leaves it out: there it would end the trial)
+            zs.put(wire.key(run.session, "launcher/trial"), stop_sample, congestion_control=BLOCK)
+        sent["keys"] = keys = set()
+        t0 = time.monotonic()
+        seq0 = observer.master[0] + 100_000
+        for i in range(round(INTRUSION_S * 1000)):
+            seq = seq0 + i
+            _, m = observer.master
+            x, y = m["desired_position_m"]
+            vx, vy = m["velocity_m_s"]
+            norm = math.hypot(vx, vy) or 1.0
+            target = (x - 0.1 * vy / norm, y + 0.1 * vx / norm)  # 10 cm across the direction of travel
+            t_ns = time.time_ns()
+            zs.put(wire.key(run.session, "master/command"),
+                   wire.encode("master/command", {"publisher": "master", "seq": seq, "t_ns": t_ns},
+                               {**wire.example("master/command"), "position_m": target, "velocity_m_s": (0.0, 0.0)}),
+                   congestion_control=BLOCK)
+            keys.add((seq, t_ns))
+            # 1 kHz on average: a late put is caught up, not skipped
+            time.sleep(max(0.0, t0 + (i + 1) * 0.001 - time.monotonic()))
+        sent["commands"] = len(keys)
+        # last: 12 MiB that the router's transport reads and drops would hold the commands up
         for stream in wire.STREAMS:
             for size in (64 * 1024, 1024 * 1024):
                 zs.put(wire.key(run.session, stream), b"\x00" * size)
         sent["oversize"] = 2 * len(wire.STREAMS)
-        t_next = time.monotonic()
-        t_end = t_next + INTRUSION_S
-        seq = 0
-        while t_next < t_end:
-            m = observer.master
-            x, y = m["desired_position_m"] if m else (0.0, 0.0)
-            vx, vy = m["velocity_m_s"] if m else (1.0, 0.0)
-            norm = math.hypot(vx, vy) or 1.0
-            target = (x - 0.1 * vy / norm, y + 0.1 * vx / norm)  # 10 cm across the direction of travel
-            zs.put(wire.key(run.session, "master/command"),
-                   wire.encode("master/command", {"publisher": "intruder", "seq": seq, "t_ns": time.time_ns()},
-                               {**wire.example("master/command"), "position_m": target, "velocity_m_s": (0.0, 0.0)}))
-            seq += 1
-            t_next += 0.001  # 1 kHz on average: a late put is caught up, not skipped
-            time.sleep(max(0.0, t_next - time.monotonic()))
-        sent["commands"] = seq
     finally:
         zs.close()
+
+
+def replay_slave(observer: Observer, exclude=frozenset()):
+    """The slave of a run without the intruder, fed the same inputs: a fresh ``SlaveNode`` (its core
+    is deterministic) steps once per ``slave/feedback`` the real one published (in seq order),
+    taking at each step the master command the real one reported applying (``command_seq``,
+    ``command_t_ns``), fresh or not as it reported (``holding``). A command in ``exclude`` (the
+    intruder's) is not the master's: the replay keeps the one before. Returns, per step up to the
+    last new command applied (the master's or not), (the real tip, the replayed tip), and how many steps' feedback and
+    applied commands the observer missed (those steps take the previous input)."""
+    from ddteleop.config import flag_overrides, load_config
+    from services.common.bus import Sample
+    from services.common.memory_bus import MemoryBus
+    from services.slave.node import SlaveNode
+
+    config = load_config(None, flag_overrides(condition="nP", seed=SEED))  # the launched trial's
+    node = SlaveNode(config.slave, config.task(), passivity=config.passivity)
+    node.attach(MemoryBus(session=SESSION, links=config.links))
+    node.running = True  # before the first command, as before the run: the arm holds
+    stale_ns = 10**10  # past any hold timeout: a step the real slave held, the replay holds
+    applied, recv_ns, missed = None, 0, {"feedback": 0, "commands": 0}
+    real, replayed, last_new = [], [], 0
+    try:
+        for seq in range(max(observer.feedback) + 1):
+            if seq not in observer.feedback:
+                missed["feedback"] += 1
+                node._step(recv_ns)
+                continue
+            t_ns, f = observer.feedback[seq]
+            key_ = (f["command_seq"], f["command_t_ns"])
+            if key_[0] >= 0 and key_ != applied:
+                applied, last_new = key_, len(real)
+                cmd = observer.commands.get(key_)
+                if cmd is None or key_ in exclude:
+                    missed["commands"] += cmd is None
+                else:
+                    recv_ns = t_ns
+                    node._on_command(Sample(wire.key(SESSION, "master/command"), "master/command", "master",
+                                            key_[0], key_[1], recv_ns, cmd))
+            node._step(recv_ns + (stale_ns if f["holding"] else 0))
+            real.append(f["position_m"])
+            replayed.append(node.sim.feedback.position_m.tolist())
+    finally:
+        node.close()
+    return np.array(real[: last_new + 1]), np.array(replayed[: last_new + 1]), missed
 
 
 def trial(tmp_path, name, certs=None, mode="peer", intruder=False):
@@ -461,22 +582,30 @@ def test_a_secure_trial_has_the_metrics_of_a_plain_one(secure_baseline, tmp_path
 
 
 @pytest.mark.parametrize("mode", ["peer", "client"])
-def test_an_intruder_with_the_operator_certificate_moves_nothing(secure_baseline, certs, tmp_path, mode):
+def test_an_intruder_with_the_operator_certificate_moves_nothing(certs, tmp_path, mode):
     m, obs, sent = trial(tmp_path, "intruded", certs, mode=mode, intruder=True)
-    _, base_obs, _ = secure_baseline
     assert sent["commands"] == INTRUSION_S * 1000 and sent["oversize"] == 2 * len(wire.STREAMS)
-    track, base = obs.tracking_m(), base_obs.tracking_m()
-    print(f"\n{mode}: {sent['commands']} intruder commands 10 cm off the path; the slave's tip to the "
-          f"master's command: max {track.max() * 1e3:.2f} mm over {len(track)} feedback samples of "
-          f"{len(obs.tip)} (without the intruder {base.max() * 1e3:.2f} mm)")
     # the intruder's stop did not end the trial, and none of its samples was heard by anyone
     assert m["failure"] is None and m["end_reason"].startswith("duration"), m["end_reason"]
-    assert obs.publishers["master/command"] == {"master"}  # the denial, counted by who was heard
+    assert not sent["keys"] & obs.commands.keys(), "an intruder's command got past the access control"
     assert obs.publishers["launcher/trial"] == {"launcher"}
+    assert not any((f["command_seq"], f["command_t_ns"]) in sent["keys"] for _, f in obs.feedback.values())
     for name, s in m["services"].items():  # nor did any oversize payload reach a service's decoder
         assert s["bus"]["dropped"] == {}, (name, s["bus"]["dropped"])
         assert s["stop_cause"] == "stop", name
-    # the slave followed the master alone: 99 % of tips within 2 mm of a run without the intruder's
-    # (the observer, in the intruder's process, hears only part of the feedback while it floods; p99,
-    # not max: a stalled host's late physics step moves a few samples, 2 s of applied intrusion most)
-    assert len(track) > 100 and np.percentile(track, 99) < np.percentile(base, 99) + 0.002
+    # the router denied them (the intruder is its client in both modes), and nothing of anyone else
+    # (its count at its exit: every line of its log read, or, on a host too busy for that, fewer)
+    denials = m["zenoh"]["router_denials"]["denied"]
+    print(f"\n{mode}: the router's denials in metrics.json: {denials}")
+    assert set(denials) == {"operator"} and set(denials["operator"]) == {"Put (ingress)"}, denials
+    assert 0 < denials["operator"]["Put (ingress)"] <= sent["commands"] + 1  # the commands and the stop
+    # the slave's tip against a run without the intruder with the same inputs: a fresh slave core
+    # fed the master's commands it applied, step by step (two wall-clock runs of one seed do not
+    # take the same inputs: docs/security.md)
+    real, replayed, missed = replay_slave(obs, exclude=sent["keys"])
+    apart = np.linalg.norm(real - replayed, axis=1)
+    print(f"\n{mode}: {sent['commands']} intruder commands 10 cm off the path; the slave's tip against the "
+          f"replay without them: max {apart.max() * 1e3:.4f} mm over {len(apart)} physics steps "
+          f"(feedback missed by the observer: {missed['feedback']}, applied commands missed: {missed['commands']})")
+    assert len(apart) > 100  # physics steps of the trial compared, to the last new command applied
+    assert apart.max() < 0.002

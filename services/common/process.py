@@ -29,13 +29,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
 import signal
-import threading
 from pathlib import Path
 
+from . import signals
 from .bus import LINKS, LinkConfig
+from .plain import plain
 from .config import ConfigError
 from .zenoh_config import MODES, settings_from_args
 
@@ -127,7 +127,7 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
         if holder:
             holder[0].stop(early[0])
 
-    restore = _install(on_signal)  # the bus's loop installs its own while it runs, then ours is back
+    restore = signals.install(on_signal)  # the bus's loop installs its own while it runs, then ours is back
     try:
         spin = getattr(args, "spin_us", None)
         bus = ZenohBus(session, links, settings=settings_from_args(args, identity=node.name),
@@ -165,17 +165,6 @@ def run_node_process(node, args, *, links: dict | None = None, session: str | No
     return 0
 
 
-def _install(handler):
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore():
-        for s, h in old.items():
-            signal.signal(s, h)
-    return restore
-
-
 def _write_summary(path, node, bus, session, end_ack=None) -> None:
     if not path:
         return
@@ -191,14 +180,6 @@ def _write_summary(path, node, bus, session, end_ack=None) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, default=_plain) + "\n")
+    tmp.write_text(json.dumps(plain(doc), indent=2) + "\n")
     tmp.replace(path)  # a reader never sees half a file
 
-
-def _plain(v):
-    """JSON for numpy scalars/arrays and anything else a summary may hold."""
-    if hasattr(v, "tolist"):
-        return v.tolist()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return repr(v)

@@ -58,11 +58,11 @@ import time
 
 import zenoh
 
-from . import wire
+from . import signals, wire
 from .bus import INBOX_FULL, Bus, Publisher, Subscription, Timer
-from .config import ConfigError, require_int
+from .config import ConfigError, require_int, require_positive
 from .delay import STREAM_RATE_HZ
-from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
+from .zenoh_config import DEFAULT_ROUTER_ENDPOINT, ROUTER_PROBE_KEY, SECURE_ROUTER_ENDPOINT, ZenohSettings, build_config
 from .zenoh_session import open_session, present_services, wait_for_presence  # noqa: F401 - re-exported
 
 log = logging.getLogger("ddteleop.zenoh")
@@ -107,6 +107,7 @@ def set_realtime(priority: int) -> bool:
         return False
 
 
+ROUTER_PROBE_TIMEOUT_PERIODS = 4  # a query outstanding longer is abandoned (a stopped router's)
 ZENOH_THREAD_PREFIXES = ("app-", "tx-", "rx-", "net-", "acc-")  # the names of Zenoh's runtime threads
 
 
@@ -311,6 +312,29 @@ class ZenohBus(Bus):
         self._watchers.append(self.zenoh.liveliness().declare_subscriber(
             wire.presence_key(self.session, "*"), on_token, history=True))
 
+    def watch_router(self, callback, period_s: float) -> None:
+        """``callback()`` on the loop thread for every answer of a Zenoh router to the admin-space
+        query ``ROUTER_PROBE_KEY``, asked every ``period_s`` on this bus's clock. A router answers
+        from its own threads, so a stopped one falls silent though the peers' direct links still
+        carry every sample (peer mode) and its sessions stay open until their lease ends."""
+        require_positive("period_s", period_s)
+        zsession = self.zenoh
+
+        def on_reply(reply):  # a Zenoh thread
+            if reply.ok is not None:
+                self._dispatch(self._router_answered, (callback,))
+
+        def ask(now_ns):
+            zsession.get(ROUTER_PROBE_KEY, on_reply, timeout=period_s * ROUTER_PROBE_TIMEOUT_PERIODS)
+
+        self.timer(period_s, ask, name="router_probe")
+
+    def _router_answered(self, callback) -> None:
+        try:
+            callback()
+        except Exception as exc:  # noqa: BLE001
+            self._callback_failed("router_probe", exc)
+
     def _presence_changed(self, callback, service: str, alive: bool) -> None:
         (self.present.add if alive else self.present.discard)(service)
         try:
@@ -466,18 +490,7 @@ class ZenohBus(Bus):
                     pass
 
     def _install_signal_handlers(self):
-        if threading.current_thread() is not threading.main_thread():
-            return lambda: None
-
-        def handler(signum, frame):
-            self.stop(signal.Signals(signum).name)
-
-        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-
-        def restore():
-            for s, h in old.items():
-                signal.signal(s, h)
-        return restore
+        return signals.install(lambda signum, frame: self.stop(signal.Signals(signum).name))
 
     # ------------------------------------------------------------------ shutdown
     def close(self) -> None:
@@ -506,44 +519,42 @@ class ZenohBus(Bus):
 
 
 def run_router(listen_endpoints=None, *, connect_endpoints=(), config_file: str | None = None, ready=None,
-               secure: str | None = None) -> int:
+               secure: str | None = None, audit_out: str | None = None) -> int:
     """``ddteleop router``: a Zenoh router (multicast scouting off) until SIGINT/SIGTERM.
 
     ``listen_endpoints`` defaults to ``tcp/127.0.0.1:7447`` (``tls/`` under ``secure``, the secure
     profile's certificate directory: the router's own certificate and access control);
     ``connect_endpoints`` are other routers to link to (the two sides of a multi-host trial,
-    docs/deploy.md); ``ready()`` is called once it listens.
+    docs/deploy.md); ``ready()`` is called once it listens. ``audit_out`` (secure only): the
+    access control's denials counted into that JSON file (``zenoh_audit``).
     """
+    if audit_out and not secure:
+        raise ConfigError("audit_out", "counts the secure profile's denials: give --secure too")
     listen = tuple(listen_endpoints or (SECURE_ROUTER_ENDPOINT if secure else DEFAULT_ROUTER_ENDPOINT,))
     connect = tuple(connect_endpoints or ())
     conf = build_config(ZenohSettings(mode="router", connect=connect, listen=listen, config_file=config_file,
                                       secure=secure, identity="router" if secure else None))
     done = threading.Event()
-
-    def handler(signum, frame):
-        done.set()
-
-    old = {}
-    if threading.current_thread() is threading.main_thread():  # before open: no signal is missed
-        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        router = open_session(conf)
-    except ConnectionError:
-        for s, h in old.items():
-            signal.signal(s, h)
-        raise
-    log.info("router listening on %s", ", ".join(listen))
-    print(f"ddteleop router listening on {', '.join(listen)}" + (" (secure profile)" if secure else "")
-          + (f", connecting to {', '.join(connect)}" if connect else ""), flush=True)
-    try:
-        if ready is not None:
-            ready()
-        while not done.wait(0.5):
-            pass
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        router.close()
+    audit = None
+    with signals.handled(lambda signum, frame: done.set()):  # set before open: no signal is missed
+        if audit_out:  # before the session: Zenoh's log is set up once, at its first session
+            from .zenoh_audit import start_audit  # only the secure router's: it takes over stdout
+            audit = start_audit(audit_out)
+        try:
+            router = open_session(conf)
+            log.info("router listening on %s", ", ".join(listen))
+            print(f"ddteleop router listening on {', '.join(listen)}" + (" (secure profile)" if secure else "")
+                  + (f", connecting to {', '.join(connect)}" if connect else ""), flush=True)
+            try:
+                if ready is not None:
+                    ready()
+                while not done.wait(0.5):
+                    pass
+            finally:
+                router.close()
+        finally:
+            if audit is not None:
+                audit.stop()
     return 0
 
 
