@@ -74,8 +74,8 @@ def test_full_scale_rendering_with_tdpa_does_not_throw_the_master(delay_ms, felt
     x = np.array([f["position_m"] for f in log])
     assert rendered.max() > felt_N
     # the strike (1.25 mm in one physics step) stores energy no controller can foresee; after it the
-    # slave's controller lets its observer fall no further (sliding against friction, which follows
-    # the sliding, once let it fall from -0.17 to -0.65 J here)
+    # slave's controller lets its observer fall no further (a step priced by the force of the step
+    # before alone, blind to friction turning against the sliding, lets it fall from -0.17 to -0.65 J)
     w = np.array([f["channel_observed_J"] for f in slave])
     touch = next(i for i, f in enumerate(slave) if np.linalg.norm(f["contact_force_N"]) > 0.0)
     assert w[touch:].min() >= w[touch] - 0.01
