@@ -1,12 +1,14 @@
 """SlaveNode on the MemoryBus: feedback at the physics rate, following the delayed command, holding
 before the run and when commands stop, and the link poses for the 3D view."""
 
+import math
+
 import numpy as np
 import pytest
 
 from services.common.bus import LinkConfig
 from services.common.memory_bus import MemoryBus
-from services.common.passivity import PassivityConfig
+from services.common.passivity import PassivityConfig, touch_step_m
 from services.common.task import Task
 from services.slave.node import SlaveNode
 from services.slave.sim import SlaveConfig
@@ -39,6 +41,9 @@ class Rig:
         self.feedback, self.links = [], []
         self.bus.subscribe("slave/feedback", self.feedback.append)
         self.bus.subscribe("slave/links", self.links.append)
+        self.targets = []  # (t_ns, command_seq, the target the step drove to)
+        self.bus.subscribe("slave/feedback", lambda s: self.targets.append(
+            (s.t_ns, s.fields["command_seq"], self.node.sim.target_m)))
         self.start_ns, self.stop_ns = int(start_s * 1e9), int(stop_s * 1e9)
         self.bus.timer(0.001, self._tick)
         self.bus.call_at(int(run_s * 1e9), lambda _t: self.trial_pub.put(
@@ -89,7 +94,9 @@ def test_feedback_at_the_physics_rate_following_the_delayed_command(rig_factory)
     assert abs(len(fb) - 3.0 * config.physics_rate_hz) <= 1
     assert np.abs(np.diff(t) - period_ns).max() <= 1  # a fixed-rate timer, every physics step
     assert [s.seq for s in fb] == list(range(len(fb)))
-    running = [s for s in fb if s.t_ns > 0.5e9]
+    # the 3 mm the delayed command moved before the run (at 0.1 s) are made up at no less than
+    # passivity.catch_up_min_speed_m_s (5 mm/s) beyond the command's own 5 cm/s: by 0.7 s
+    running = [s for s in fb if s.t_ns > 1.0e9]
     for s in running:
         f = s.fields
         sent_ns, sent_pos = rig.sent[f["command_seq"]]
@@ -107,6 +114,10 @@ def test_feedback_at_the_physics_rate_following_the_delayed_command(rig_factory)
     assert summary["commands_received"] > 3 * len(applied)  # 1 kHz in, 240 Hz applied
     assert summary["stale_steps"] == 0 and summary["clamped"] == 0 and summary["non_finite"] == 0
     assert summary["waiting_steps"] == 0  # commands flowed before the run
+    # caught up, the target is on its command at every step, though a 240 Hz step brings 4 or 5 of
+    # the 1 kHz master's commands (the passivity layer holds back only a target behind its command)
+    behind = [math.dist(target, rig.sent[seq][1]) for t_ns, seq, target in rig.targets if t_ns > 1.0e9]
+    assert len(behind) > 400 and max(behind) < 1e-9
 
 
 def test_waits_for_the_first_command_after_the_run(rig_factory, task):
@@ -144,16 +155,28 @@ def test_holds_the_last_position_when_commands_stop(rig_factory):
     assert summary["stale_events"] == 1
 
 
-@pytest.mark.parametrize("method, limit_m_s", [("off", 0.2), ("tdpa", PassivityConfig().catch_up_speed_m_s)])
-def test_resumed_commands_far_away_are_approached_at_the_speed_limit(rig_factory, task, method, limit_m_s):
+def _tdpa_out_of_contact_m_s(rate_hz):
+    """With nothing from the master (W = 0) and no contact: the catch-up a touch may cost (P7), but
+    never below the catch-up floor."""
+    p = PassivityConfig()
+    return max(touch_step_m(0.0, p.touch_energy_J, p.touch_stiffness_N_m) * rate_hz, p.catch_up_min_speed_m_s)
+
+
+@pytest.mark.parametrize("method, offset_m", [("off", (0.08, 0.06)), ("tdpa", (0.008, 0.006))])
+def test_resumed_commands_far_away_are_approached_at_the_speed_limit(rig_factory, task, method, offset_m):
     """The sim's own rate limit (0.2 m/s here); with the passivity layer the target moves no faster
-    than the command's velocity (0 here) plus the catch-up speed (docs/passivity.md)."""
+    than the command's velocity (0 here) plus the catch-up, which out of contact is bounded by
+    what a touch may cost (P7, docs/passivity.md)."""
     config = SlaveConfig(max_command_speed_m_s=0.2)
+    limit_m_s = 0.2 if method == "off" else _tdpa_out_of_contact_m_s(config.physics_rate_hz)
+    if method == "tdpa":
+        assert limit_m_s < 0.5 * PassivityConfig().catch_up_speed_m_s  # the bound holds it, not the catch-up speed
     rig = rig_factory(config=config, stop_s=0.5, passivity=PassivityConfig(method=method))
     rig.bus.run(until_ns=int(1.5e9))  # stale by now
-    far = task.start_m + np.array([0.08, 0.06])
+    far = task.start_m + np.array(offset_m)
     rig.bus.timer(0.001, lambda _now: rig.command_pub.put({"position_m": far.tolist(), "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0}))
-    rig.bus.run(until_ns=int((1.5 + 1.5 * 0.2 / limit_m_s) * 1e9))
+    distance_m = math.dist(rig.node.sim.target_m, far)
+    rig.bus.run(until_ns=int((1.5 + 1.5 * distance_m / limit_m_s) * 1e9))
     fb = [s for s in rig.feedback if s.t_ns > 1.5e9]
     pos = np.array([s.fields["position_m"] for s in fb])
     speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) * config.physics_rate_hz
