@@ -74,7 +74,7 @@ class Conductor(Node):
         live = config.liveness or LivenessConfig()
         self.liveness_config = live
         self.liveness = LivenessWatch(live.silence_s, live.check_period_s,
-                                      {s: live.silence_s_of(s) for s in wire.HEARTBEAT_SERVICES})
+                                      {s: live.silence_s_of(s) for s in (*wire.HEARTBEAT_SERVICES, ROUTER)})
         self.expected: tuple[str, ...] = ()  # services watched from the start even if never heard
         self._run_queue = RunQueueWait()
         # (service, window_s) -> the share of the window its process waited for a CPU, or None:
@@ -287,6 +287,7 @@ class Conductor(Node):
             "liveness": {"heartbeat_hz": self.liveness_config.heartbeat_hz,
                          "silence_s": self.liveness_config.silence_s,
                          "recorder_silence_s": self.liveness_config.recorder_silence_s,
+                         "router_silence_s": self.liveness_config.router_silence_s,
                          "starved_s": dict(self.starved_s), **self.liveness.stats()},
             "failure": self.failure,
         }

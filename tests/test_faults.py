@@ -73,4 +73,4 @@ def test_a_stopped_router_in_peer_mode_is_named_though_the_samples_still_flow(tm
     check_common(cell)
     d = cell["detected"]
     assert d["kind"] == "router" and d["service"] == "router" and "stopped answering" in d["message"], d
-    assert d["detected_after_s"] >= LIVE.silence_s, d
+    assert d["detected_after_s"] >= LIVE.router_silence_s, d

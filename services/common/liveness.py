@@ -49,6 +49,11 @@ class LivenessConfig:
     # host it falls seconds behind by design and its beats come late (376 ms seen at load 5 on 2
     # cores); its hang costs the recording, not the robot, so it is given longer.
     recorder_silence_s: float = 2.0
+    # The router's answers to the conductor's probe (peer mode: it carries no sample of the trial's
+    # own services once they have met, so its stop harms no tick). A stranger's 10 kHz flood kept a
+    # router from answering for 0.5 s while the trial ran on, so it is given twice that; in client
+    # mode a stopped router silences everyone, which is named after silence_s.
+    router_silence_s: float = 1.0
     check_hz: float = 20.0  # how often the conductor looks
     # a silent process whose loop spent at least STARVED_SHARE of the silence waiting for a CPU is
     # starved, not hung (a saturated host: three real-time loops on 2 cores); excused this long at most
@@ -65,11 +70,13 @@ class LivenessConfig:
             raise ConfigError("silence_s", f"must be >= 3 check periods ({3.0 / self.check_hz:g} s)")
         if self.recorder_silence_s < self.silence_s:
             raise ConfigError("recorder_silence_s", f"must be >= silence_s ({self.silence_s:g} s)")
-        if self.starved_max_s < self.recorder_silence_s:
-            raise ConfigError("starved_max_s", f"must be >= recorder_silence_s ({self.recorder_silence_s:g} s)")
+        if self.router_silence_s < self.silence_s:
+            raise ConfigError("router_silence_s", f"must be >= silence_s ({self.silence_s:g} s)")
+        if self.starved_max_s < max(self.recorder_silence_s, self.router_silence_s):
+            raise ConfigError("starved_max_s", "must be >= recorder_silence_s and router_silence_s")
 
     def silence_s_of(self, service: str) -> float:
-        return self.recorder_silence_s if service == "recorder" else self.silence_s
+        return {"recorder": self.recorder_silence_s, ROUTER: self.router_silence_s}.get(service, self.silence_s)
 
     @property
     def heartbeat_period_s(self) -> float:
