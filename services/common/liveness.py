@@ -70,13 +70,14 @@ class LivenessConfig:
             raise ConfigError("silence_s", f"must be >= 3 check periods ({3.0 / self.check_hz:g} s)")
         if self.recorder_silence_s < self.silence_s:
             raise ConfigError("recorder_silence_s", f"must be >= silence_s ({self.silence_s:g} s)")
-        if self.router_silence_s < self.silence_s:
-            raise ConfigError("router_silence_s", f"must be >= silence_s ({self.silence_s:g} s)")
+        require_positive("router_silence_s", self.router_silence_s)
         if self.starved_max_s < max(self.recorder_silence_s, self.router_silence_s):
             raise ConfigError("starved_max_s", "must be >= recorder_silence_s and router_silence_s")
 
     def silence_s_of(self, service: str) -> float:
-        return {"recorder": self.recorder_silence_s, ROUTER: self.router_silence_s}.get(service, self.silence_s)
+        if service == ROUTER:  # never shorter than every other service's
+            return max(self.router_silence_s, self.silence_s)
+        return self.recorder_silence_s if service == "recorder" else self.silence_s
 
     @property
     def heartbeat_period_s(self) -> float:
