@@ -249,6 +249,27 @@ def test_refuse_drops_a_publishers_samples_on_one_stream_only():
         bus.refuse("master/command", "", "not_recorded")
 
 
+def test_a_strangers_first_samples_of_each_stream_pass_and_the_rest_are_refused():
+    bus = MemoryBus("t")
+    got = []
+    bus.subscribe("master/command", lambda s: got.append((s.publisher, s.seq)))
+    bus.subscribe("master/state", lambda s: got.append(("state", s.publisher, s.seq)))
+    bus.cap_strangers(3, "not_recorded", known=lambda p: p == "m")
+    for seq in range(6):
+        bus.inject("master/command", _command("x", seq))
+        bus.inject("master/command", _command("m", seq))
+    state = wire.encode("master/state", {"publisher": "x", "seq": 0, "t_ns": 0}, wire.example("master/state"))
+    bus.inject("master/state", state)
+    bus.run(until_ns=10 * MS)
+    assert [g for g in got if g[0] == "x"] == [("x", 0), ("x", 1), ("x", 2)]
+    assert [g for g in got if g[0] == "m"] == [("m", s) for s in range(6)]
+    assert ("state", "x", 0) in got  # its own count on each stream
+    c = bus.counters()
+    assert c["dropped"] == {"master/command": {"not_recorded": 3}} and c["refused"] == {"master/command": {"x": 3}}
+    with pytest.raises(ConfigError):
+        bus.cap_strangers(0, "not_recorded", known=lambda p: True)
+
+
 def test_publishing_garbage_raises_in_the_publisher_and_sends_nothing():
     bus = MemoryBus("t")
     got = []

@@ -389,6 +389,23 @@ def test_a_refused_publishers_samples_are_dropped_on_arrival_before_the_loop(rou
     assert c["inbox"]["peak"].get("master/command", 0) <= 1
 
 
+def test_a_strangers_samples_past_its_cap_are_refused_on_arrival(router, buses, request):
+    """Bus.cap_strangers on the Zenoh bus counts on arrival: a stranger's samples beyond the cap
+    never reach the loop, however far behind it is (here it runs only after all have arrived)."""
+    bus = buses(session_name(request), router)
+    got = []
+    bus.subscribe("master/command", lambda s: got.append((s.publisher, s.seq)))
+    bus.cap_strangers(10, "not_recorded", known=lambda p: p == "m")
+    for seq in range(50):
+        bus.inject("master/command", wire.encode("master/command", {"publisher": "x", "seq": seq, "t_ns": 1},
+                                                  {"position_m": [0.0, 0.0], "velocity_m_s": [0.0, 0.0], "energy_in_J": 0.0}))
+    bus.run(until_ns=time.time_ns() + 200_000_000)
+    c = bus.counters()
+    assert got == [("x", s) for s in range(10)]
+    assert c["dropped"] == {"master/command": {"not_recorded": 40}} and c["refused"] == {"master/command": {"x": 40}}
+    assert c["dispatch"]["on_arrival"] + c["dispatch"]["by_loop"] == 10
+
+
 def test_timers_keep_ticking_while_the_inbox_never_empties(router, buses, request):
     """A process that falls behind (the recorder under load): every received sample puts another
     one into the inbox, so it holds 2000 samples for the whole second. Due timer ticks must still

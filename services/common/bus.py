@@ -241,6 +241,8 @@ _new_tuple = tuple.__new__
 class Bus(ABC):
     """Shared part of ``MemoryBus`` and ``ZenohBus``; subclasses provide the clock and transport."""
 
+    _caps_on_arrival = False  # cap_strangers counted where a payload arrives (the Zenoh bus), not in _fan
+
     def __init__(self, session: str = "default", links: dict | None = None, *, strict: bool = False):
         self.session = wire.check_name("session", session)
         self.links: dict[str, LinkConfig] = {}
@@ -261,6 +263,8 @@ class Bus(ABC):
         self._dropped: dict[str, dict[str, int]] = {}
         self._refused: dict[str, dict[str, str]] = {}  # stream -> publisher -> drop reason (refuse())
         self._refused_n: dict[str, dict[str, int]] = {}  # stream -> publisher -> samples refused
+        self._stranger_cap = None  # (max_samples, reason, known) of cap_strangers()
+        self._stranger_seen: dict[tuple[str, str], int] = {}  # (stream, stranger) -> samples let through
         self._last_seq: dict[tuple[str, str], int] = {}  # (stream, publisher) -> last seq accepted
         self._publishers_heard: dict[str, list[str]] = {}
         self._restarts: dict[str, dict[str, int]] = {}
@@ -447,6 +451,30 @@ class Bus(ABC):
         stranger costs a receiver is then mostly Zenoh's part."""
         self._refused.setdefault(stream, {})[wire.check_publisher(publisher)] = reason
 
+    def cap_strangers(self, max_samples: int, reason: str, known) -> None:
+        """A publisher that ``known(publisher)`` says is not one of the trial's has its first
+        ``max_samples`` samples of each stream handed on, and the rest refused as ``reason``
+        (``refuse``). The Zenoh bus counts them on arrival (``_arrive``), so a flood is capped
+        however far behind the loop is."""
+        require_int("max_samples", max_samples, 1)
+        self._stranger_cap = (int(max_samples), reason, known)
+
+    def _let_stranger_through(self, stream: str, publisher: str) -> bool:
+        """``cap_strangers``: False once ``publisher``, a stranger, is past its samples on ``stream``.
+        Where samples are judged in the order they are handed on (``_fan``) it is then refused
+        outright; on arrival (the Zenoh bus) it is not, since the samples it let through may still
+        wait in the inbox, and a refusal would drop them there."""
+        max_samples, reason, known = self._stranger_cap
+        if known(publisher):
+            return True
+        n = self._stranger_seen.get((stream, publisher), 0) + 1
+        if n <= max_samples:
+            self._stranger_seen[(stream, publisher)] = n
+            return True
+        if not self._caps_on_arrival:
+            self.refuse(stream, publisher, reason)
+        return False
+
     def _refused_sample(self, stream: str, publisher: str, reason: str) -> None:
         per = self._refused_n.setdefault(stream, {})
         per[publisher] = per.get(publisher, 0) + 1
@@ -479,6 +507,10 @@ class Bus(ABC):
         refused = self._refused.get(spec.name)
         if refused and publisher in refused:  # the memory bus's samples come here undecoded
             self._refused_sample(spec.name, publisher, refused[publisher])
+            return
+        if self._stranger_cap is not None and not self._caps_on_arrival and \
+                not self._let_stranger_through(spec.name, publisher):
+            self._refused_sample(spec.name, publisher, self._stranger_cap[1])
             return
         seen = self._last_seq.get((spec.name, publisher))
         if seen is None or seq > seen or seq == 0:

@@ -164,6 +164,8 @@ class Doorbell:
 class ZenohBus(Bus):
     """``ZenohBus(session, links={...}, zenoh_config=conf | settings=ZenohSettings(...))``."""
 
+    _caps_on_arrival = True
+
     def __init__(self, session: str = "default", links: dict | None = None, *,
                  zenoh_config: zenoh.Config | None = None, settings: ZenohSettings | None = None,
                  strict: bool = False, spin_us: float = 0.0, switch_interval_s: float | None = 0.0005,
@@ -239,16 +241,19 @@ class ZenohBus(Bus):
         (``Bus.refuse``) is dropped here, on its ``publisher`` alone, so a flood of it neither takes
         the loop's lock nor fills the inbox; any other goes to the loop (``_dispatch``)."""
         refused = self._refused.get(stream)
-        if refused:
+        if refused or self._stranger_cap is not None:
             publisher = wire.peek_publisher(payload)
-            reason = refused.get(publisher) if publisher is not None else None
-            if reason is not None:
-                with self._inbox_lock:  # Zenoh threads may count at once; the loop reads in counters()
+            reason = refused.get(publisher) if refused and publisher is not None else None
+            with self._inbox_lock:  # Zenoh threads may count at once; the loop reads in counters()
+                if reason is None and publisher is not None and self._stranger_cap is not None and \
+                        not self._let_stranger_through(stream, publisher):
+                    reason = self._stranger_cap[1]
+                if reason is not None:
                     per = self._refused_on_arrival.setdefault(stream, {})
                     per[(publisher, reason)] = per.get((publisher, reason), 0) + 1
                     self._rlog(("drop", stream, reason), logging.WARNING,
                                "dropped a sample on %s (%s) from %r: refused on arrival", stream, reason, publisher)
-                return
+                    return
         self._dispatch(self._receive, (stream, subs, payload, recv_ns), stream)
 
     def _dispatch(self, fn, args, stream: str | None = None) -> None:

@@ -253,6 +253,9 @@ class RecorderNode(Node):
         self._displays = {"master/state": (self.master_display,), "slave/feedback": (self.slave_display,),
                           "slave/links": (self.robot_display,)}
         self.callbacks = {stream: self._callback(stream) for stream in wire.STREAMS}
+        # a stranger's first samples of each stream are recorded (what it sent, in the recording),
+        # the rest counted only; the bus caps them as they arrive, however far behind this loop is
+        bus.cap_strangers(self.config.stranger_record_max, NOT_RECORDED, lambda p: not self._is_stranger(p))
         for stream, callback in self.callbacks.items():
             bus.subscribe(stream, callback)
         for stream in wire.END_STREAMS:
@@ -327,17 +330,10 @@ class RecorderNode(Node):
         counts = self.samples
         by_publisher = self.received.setdefault(stream, {})
         max_rows = self.config.max_batch_rows
-        cap = self.config.stranger_record_max
 
         def on_sample(sample):
             counts[stream] += 1
-            n = by_publisher.get(sample.publisher, 0) + 1
-            by_publisher[sample.publisher] = n
-            if n == cap and self._is_stranger(sample.publisher):
-                # the bus drops the rest before decoding them: a flood costs this loop little
-                self.bus.refuse(stream, sample.publisher, NOT_RECORDED)
-                log.warning("%s from %s, not a service of this trial: %d sample(s) recorded, the rest only counted",
-                            stream, sample.publisher, n)
+            by_publisher[sample.publisher] = by_publisher.get(sample.publisher, 0) + 1
             seq = sample.seq
             prev = last.get(sample.publisher)
             if prev is not None and seq == prev + 1:
