@@ -510,6 +510,22 @@ def test_a_stranger_without_an_end_marker_is_not_waited_for():
     assert bus.now_ns() < late.duration_ns + 2e9  # not drain_max_s
 
 
+def test_a_service_whose_token_is_not_seen_yet_is_never_capped_as_a_stranger(tmp_path):
+    """A service's samples may come before its presence token (under a stalled host, a second's
+    worth): they are the trial's, and all of them are recorded."""
+    rconf = RecorderConfig(rrd_path="", enabled=False, drain_quiet_s=0.3, drain_max_s=5.0, stranger_record_max=100)
+    bus = PresenceBus(SESSION, strict=True)
+    rec = RecorderNode(rconf, SESSION, Task.load(), scene=None)
+    rec.attach(bus)
+    bus.presence("master", True)
+    early = bus.publisher("operator", "operator/hand_force")
+    for i in range(400):
+        bus.call_at(i * 1_000_000 + 500, lambda t: early.put(sample_fields("operator/hand_force", early.seq)))
+    bus.run(until_ns=int(1e9))
+    s = rec.summary()
+    assert s["streams"]["operator/hand_force"]["operator"]["received"] == 400 and s["not_recorded"] == {}
+
+
 def test_a_strangers_samples_past_stranger_record_max_are_counted_not_recorded(tmp_path):
     """A flood from a publisher the trial does not know costs the recorder no more than its first
     stranger_record_max samples; the trial's own publishers are recorded whole."""

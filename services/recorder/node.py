@@ -43,6 +43,8 @@ log = logging.getLogger("ddteleop.recorder")
 APPLICATION_ID = "ddteleop"
 # which configured link each delayed stream travels to its subscribers (the recorder sees it before)
 CONDUCTOR = wire.STREAMS["launcher/trial"].publisher  # the trial's conductor: no presence token, but its ends come
+# the publishers the wire names (every service of a trial, and the conductor's "launcher")
+SERVICE_NAMES = frozenset(spec.publisher for spec in wire.STREAMS.values())
 # the drop reason of a stranger's samples past ``stranger_record_max`` (the bus refuses them)
 NOT_RECORDED = "not_recorded"
 TRIAL_PROPERTY = "trial"  # the recording property (rr.send_property) of trial_properties()
@@ -254,8 +256,11 @@ class RecorderNode(Node):
                           "slave/links": (self.robot_display,)}
         self.callbacks = {stream: self._callback(stream) for stream in wire.STREAMS}
         # a stranger's first samples of each stream are recorded (what it sent, in the recording),
-        # the rest counted only; the bus caps them as they arrive, however far behind this loop is
-        bus.cap_strangers(self.config.stranger_record_max, NOT_RECORDED, lambda p: not self._is_stranger(p))
+        # the rest counted only; the bus caps them as they arrive, however far behind this loop is.
+        # A service of the trial is never capped: its samples may come before its presence token
+        # (under stall.py the operator's came 1,000 samples ahead, and 50 were lost so)
+        bus.cap_strangers(self.config.stranger_record_max, NOT_RECORDED,
+                          lambda p: p in SERVICE_NAMES or not self._is_stranger(p))
         for stream, callback in self.callbacks.items():
             bus.subscribe(stream, callback)
         for stream in wire.END_STREAMS:
