@@ -559,8 +559,8 @@ def test_a_secure_trial_has_the_metrics_of_a_plain_one(secure_baseline, tmp_path
     # Two real-process trials of one seed differ as the host's timing does: two plain 3 s nP runs here
     # went 0.073 and 0.114 laps, mean k_perp 501 and 396 N/m, and a plain and a secure one had their
     # tips 17 and 35 mm apart at the same master tick (two tries). What the transport could change
-    # is checked: the loop closes as tightly (the tip within 2 mm of the worst of the plain run's,
-    # from the command it applied), nothing is lost
+    # is checked: the loop closes as tightly (the tip's distance from the command it applied, as
+    # the plain run's within a host's noise), nothing is lost
     plain, plain_obs, _ = trial(tmp_path, "plain")
     secure, secure_obs, _ = secure_baseline
     assert secure["zenoh"]["secure"] is True and plain["zenoh"]["secure"] is False
@@ -575,9 +575,13 @@ def test_a_secure_trial_has_the_metrics_of_a_plain_one(secure_baseline, tmp_path
         assert m["laps"] > 0 and m["loop"]["master_samples"] > 0.8 * TRIAL_S * 1000
         for name, s in m["services"].items():
             assert s["bus"]["dropped"] == {} and not any(s["bus"]["link_dropped"].values()), name
-    # p99, not max: a stalled host's one late physics step moves a few samples, a transport fault all
+    # p99, not max: a stalled host's late physics steps move a few samples (the secure profile's
+    # extra CPU made them 2.5 mm against 0.19 mm once), a transport fault all of them: the median
+    # stays with the plain run's, and the p99 within 5 mm (a second of lost commands is ~35 mm)
     p99 = {name: np.percentile(t, 99) for name, t in track.items()}
-    assert p99["secure"] < p99["plain"] + 0.002, p99
+    median = {name: np.median(t) for name, t in track.items()}
+    assert median["secure"] < median["plain"] + 0.001, median
+    assert p99["secure"] < p99["plain"] + 0.005, p99
     assert secure["measures"]["rms_off_path_m"] < 2 * plain["measures"]["rms_off_path_m"] + 0.002
 
 
