@@ -18,5 +18,4 @@ services:
   master: *realtime
   slave: *realtime
   operator: *realtime
-  assist: *realtime
   conductor: *realtime

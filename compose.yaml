@@ -50,7 +50,7 @@ x-ddteleop: &ddteleop
     DDTELEOP_AUDIT_OUT: "${DDTELEOP_AUDIT_OUT:-}"
     DDTELEOP_RUN_ID: "${DDTELEOP_RUN_ID:-compose}"
 
-# The 1 kHz loops (master, slave, operator), the assist, the router and the conductor ask for SCHED_FIFO as
+# The 1 kHz loops (master, slave, operator), the router and the conductor ask for SCHED_FIFO as
 # under the launcher (DDTELEOP_REALTIME_PRIORITY, 0: off). A non-root container process gets it
 # only up to its rtprio limit, which compose.realtime.yaml raises: add `-f compose.realtime.yaml`
 # where the Docker daemon may raise it (a root dockerd with CAP_SYS_RESOURCE). Without it each of
@@ -107,8 +107,7 @@ services:
   assist:
     <<: *service
     command: ["assist", "--connect", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
-              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/assist.json",
-              "--realtime-priority", "${DDTELEOP_REALTIME_PRIORITY:-10}"]
+              "--summary-out", "/runs/${DDTELEOP_RUN_ID:-compose}/logs/assist.json"]
     healthcheck:
       test: ["CMD", "ddteleop", "probe", "--endpoint", "${DDTELEOP_ROUTER:-tcp/127.0.0.1:7447}",
              "--session", "${DDTELEOP_SESSION:-compose}", "--presence", "assist"]

@@ -210,7 +210,7 @@ def build_parser(recorder_args: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--no-recorder", action="store_true", help="run without the Rerun recorder")
     p.add_argument("--presence-timeout", type=float, default=120.0, help="seconds to wait for every service (a loaded machine starts them slowly)")
     p.add_argument("--realtime-priority", type=int, default=10, metavar="N",
-                   help="run the router, master, operator, slave, assist and the launcher under SCHED_FIFO priority N "
+                   help="run the router, master, operator, slave and the launcher under SCHED_FIFO priority N "
                         "(1-99) if the OS allows it (else a warning, and normal priority): their ticks unaffected "
                         "by other load on the host. Default 10; 0: normal priority")
     p.add_argument("--zenoh-mode", choices=("client", "peer"), default=_env("ZENOH_MODE") or "peer",

@@ -39,11 +39,10 @@ TOKEN_CHECK_NS = 100_000_000  # after a token's loss, look for the process's exi
 REAP_WAIT_NS = 2_000_000_000  # ... for this long, before blaming the token alone
 ROUTER_AUDIT = "router-audit.json"  # in logs/: the secure router's denial counts (services/common/zenoh_audit.py)
 SUMMARY_WAIT_S = 2.0  # a summary is written before the token goes; allow for a slow file system
-# under --realtime-priority: the 1 kHz loops, the physics, and the assist, which closes the k-perp
-# loop (light, ~0.1 core): at normal priority a busy host starved it for seconds, its inbox 2,000
-# samples behind, until its presence token was lost and the trial failed. The recorder stays at
-# normal priority: it may use what is left, and is allowed to fall behind (docs/recorder.md).
-REALTIME_SERVICES = ("master", "operator", "slave", "assist")
+# under --realtime-priority: the 1 kHz loops and the physics. The assist and the recorder stay at
+# normal priority: with the assist real-time too, the flood bench's recorder was starved until
+# Zenoh closed the master's link to it in 2 of 5 flooded trials (0 of 4 without; docs/safety.md)
+REALTIME_SERVICES = ("master", "operator", "slave")
 class Children:
     """The launcher's child processes; all of them are stopped by ``stop_all``."""
 

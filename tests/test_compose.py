@@ -329,11 +329,11 @@ def test_probe_loads_neither_numpy_nor_the_bus(how):
 
 
 def test_the_real_time_loops_get_real_time_priority_in_their_containers():
-    """As under the launcher: the router, the three 1 kHz loops, the assist and the conductor ask
-    for SCHED_FIFO 10 (DDTELEOP_REALTIME_PRIORITY, 0: off), which a non-root container process may
-    take up to its rtprio limit, raised by compose.realtime.yaml; the recorder runs at normal priority."""
+    """As under the launcher: the router, the three 1 kHz loops and the conductor ask for SCHED_FIFO
+    10 (DDTELEOP_REALTIME_PRIORITY, 0: off), which a non-root container process may take up to its
+    rtprio limit, raised by compose.realtime.yaml; the assist and the recorder run at normal priority."""
     parser = cli.build_parser()
-    realtime = {"router", "master", "slave", "operator", "assist", "conductor"}
+    realtime = {"router", "master", "slave", "operator", "conductor"}
     limits = yaml.safe_load((ROOT / "compose.realtime.yaml").read_text())["services"]
     assert set(limits) == realtime
     for name, spec in SERVICES.items():
