@@ -10,7 +10,7 @@ import pytest
 
 from services.common.config import ConfigError
 from services.common.task import Task, unwrap_progress
-from services.operator.emulator import FORCE_LIMIT_N, PHASE_BUDGET_RAD, OperatorEmulator
+from services.operator.emulator import FORCE_LIMIT_N, MIN_REPLAN_CLEARANCE_M, PHASE_BUDGET_RAD, OperatorEmulator
 from services.operator.subjects import (
     DRAW_RANGES, STUDY_EXPERIENCE, SubjectParams, expert_partner, subject, subjects_table,
 )
@@ -316,6 +316,34 @@ def test_the_clearance_grows_with_the_scatter_the_person_has_seen():
     assert d.amplitude_m > TASK.obstacles[1].radius_m + base.clearance_m + 0.002
 
 
+def test_a_device_felt_resisting_a_detour_narrows_the_next_pass():
+    """The detour gain learned at obstacle A (about k / K) narrows the clearance planned at B by
+    1 + resistance_aversion x gain, down to the floor; with no fixture nothing is learned and
+    nothing narrows, and A, planned before anything was felt, is the same either way."""
+    p = steady(subject(9))  # a wide base clearance (11.3 mm), so the narrowing shows above the floor
+    a_ob, b_ob = TASK.obstacles[0], TASK.obstacles[1]
+    stop = b_ob.arc_length_m + b_ob.zone_half_length_m
+    runs = {}
+    for k in (0.0, 1000.0):
+        for aversion in (0.0, 1.0):
+            em, _, r = closed_loop(dataclasses.replace(p, resistance_aversion=aversion), 21, 40.0, k_perp=k,
+                                   until_progress_m=stop)
+            assert r["prog"][-1] >= stop
+            runs[k, aversion] = em, obstacle_passes(em, r, count=2)
+    free, free_averse = runs[0.0, 0.0][0], runs[0.0, 1.0][0]
+    assert free.detour_gain <= 0.0
+    assert [d.amplitude_m for d in free_averse._detours] == [d.amplitude_m for d in free._detours]
+    (stiff, stiff_passes), (averse, averse_passes) = runs[1000.0, 0.0], runs[1000.0, 1.0]
+    assert averse.detour_gain > 2.0
+    assert averse._detours[0].amplitude_m == stiff._detours[0].amplitude_m
+    planned, narrowed = stiff._detours[1].amplitude_m, averse._detours[1].amplitude_m
+    assert narrowed < planned - 0.003
+    assert narrowed >= b_ob.radius_m + MIN_REPLAN_CLEARANCE_M - 1e-12
+    assert averse_passes[1][1] < stiff_passes[1][1] - 0.003  # the hand's widest excursion at B
+    assert averse_passes[1][2] > b_ob.radius_m  # and it still clears the obstacle
+    assert a_ob.radius_m < averse_passes[0][2]
+
+
 def test_a_network_delay_is_perceived_and_slows_the_person_down():
     p = steady(subject(2))
     em0, _, r0 = closed_loop(p, 9, 12.0)
@@ -520,8 +548,6 @@ def test_a_person_wedged_on_the_wrong_side_of_an_obstacle_replans_and_passes():
 def test_a_pass_replanned_on_the_same_side_halves_its_clearance_down_to_a_floor():
     """A person short of the clearance it waits for accepts a closer pass at each re-plan, but never
     one where its tool would touch the obstacle at the gate (6 mm of clearance at least)."""
-    from services.operator.emulator import MIN_REPLAN_CLEARANCE_M
-
     p = dataclasses.replace(steady(subject(3)), clearance_m=0.020)
     em = OperatorEmulator(p, TASK, 2)
     hand = TASK.point_at(0.0)[0]

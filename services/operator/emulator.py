@@ -63,7 +63,7 @@ GATE_CLEARANCE_SHARE = 0.5  # seen clearance (share of the planned one) before e
 # felt clearance (share of the planned) below which it pushes harder: above the gate's, or the push
 # would stall just short of what the gate waits to see
 PUSH_CLEARANCE_SHARE = 0.6
-# the narrowest clearance a re-planned pass accepts: at the gate's half of it the tool (a 2 mm
+# the narrowest clearance a re-planned or narrowed pass accepts: at the gate's half of it the tool (a 2 mm
 # stylus) still clears the obstacle, where a pass planned ever closer jammed the tool against it
 MIN_REPLAN_CLEARANCE_M = 0.006
 REPLAN_PROGRESS_M = 0.001  # more of the needed side the waiting person must see to count as progress
@@ -226,9 +226,20 @@ class OperatorEmulator:
         return _Detour(q, r + c, plateau, z, r + GATE_CLEARANCE_SHARE * c)
 
     def clearance_m(self) -> float:
-        """The clearance the person would choose now: its base margin plus ``margin_sd`` times the
-        lateral scatter it has seen of itself on the path (Hamilton & Wolpert 2002)."""
-        return self.params.clearance_m + self.params.margin_sd * math.sqrt(self._lateral_var)
+        """The clearance the person would choose now:
+
+            c = (clearance_m + margin_sd * sigma_seen) / (1 + resistance_aversion * max(g, 0))
+
+        its base margin plus ``margin_sd`` times the lateral scatter ``sigma_seen`` it has seen of
+        itself on the path (Hamilton & Wolpert 2002), narrowed by how hard the device it feels
+        resists a detour: ``g`` is the detour gain it has learned, the extra push per planned
+        offset, about the fixture's stiffness in units of its own arm's (k / K). A pass that costs
+        more effort is planned closer (Izawa et al. 2008; Cos et al. 2011), never below
+        MIN_REPLAN_CLEARANCE_M (nor above the unnarrowed clearance)."""
+        p = self.params
+        c = p.clearance_m + p.margin_sd * math.sqrt(self._lateral_var)
+        narrowing = 1.0 + p.resistance_aversion * max(self._detour_gain, 0.0)
+        return max(c / narrowing, min(c, MIN_REPLAN_CLEARANCE_M))
 
     def _zone_start(self, gate: int) -> float:
         """Progress where the zone of entry ``gate`` (lap * n + obstacle) begins; inf without obstacles."""

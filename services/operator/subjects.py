@@ -64,6 +64,7 @@ DRAW_RANGES: dict[str, tuple[float, float, int]] = {
     "replan_time_s": (1.5, 4.0, 0),
     "hold_damping_Ns_m": (0.0, 0.0, 0),
     "pace_persistence_s": (0.0, 0.0, 0),
+    "resistance_aversion": (0.3, 0.8, 0),
 }
 
 # What validation accepts: wider than the draws (an override may explore), but physically possible.
@@ -91,6 +92,7 @@ VALID_RANGES: dict[str, tuple[float, float]] = {
     "replan_time_s": (0.1, 60.0),
     "hold_damping_Ns_m": (0.0, 500.0),
     "pace_persistence_s": (0.0, 20.0),
+    "resistance_aversion": (0.0, 10.0),
 }
 
 
@@ -123,6 +125,7 @@ class SubjectParams:
     replan_time_s: float = 2.5  # operator only: waiting this long at an obstacle without progress, it re-plans
     hold_damping_Ns_m: float = 0.0  # partner only: how hard it holds back against the motion along the path
     pace_persistence_s: float = 0.0  # partner only: how long it keeps to its own pace against the felt one
+    resistance_aversion: float = 0.0  # operator only: how much a device it feels resisting narrows its pass
 
     def __post_init__(self):
         require_int("index", self.index, -1)
