@@ -316,6 +316,21 @@ def test_the_clearance_grows_with_the_scatter_the_person_has_seen():
     assert d.amplitude_m > TASK.obstacles[1].radius_m + base.clearance_m + 0.002
 
 
+@pytest.mark.parametrize("index", [0, 8])
+def test_the_push_learned_against_a_stiff_fixture_holds_the_hand_at_its_plan(index):
+    """The detour gain learned at A is pushed as a force at the handle at B-D: the hand reaches its
+    planned detour and not beyond (when the push went through the plan, the device model fed
+    forward the force to move the hand (1 + gain) x the offset, and these people went 8-12 mm past
+    their 18 mm plans at up to 37 N)."""
+    em, _, r = closed_loop(steady(subject(index)), 21, 60.0, k_perp=1000.0, until_progress_m=TASK.length_m)
+    assert r["prog"][-1] >= TASK.length_m
+    assert em.detour_gain > 2.0
+    for (side, lateral, closest), d, ob in zip(obstacle_passes(em, r), em._detours, TASK.obstacles):
+        assert lateral < d.amplitude_m + 0.002
+        assert closest > ob.radius_m + 0.002  # the 2 mm tool clears it
+    assert np.hypot(r["fx"], r["fy"]).max() < 25.0
+
+
 def test_a_device_felt_resisting_a_detour_narrows_the_next_pass():
     """The detour gain learned at obstacle A (about k / K) narrows the clearance planned at B by
     1 + resistance_aversion x gain, down to the floor; with no fixture nothing is learned and

@@ -192,6 +192,7 @@ class OperatorEmulator:
         self._plan = [hx, hy, 0.0, 0.0]  # low-passed aim: position, velocity
         self._correction = 0.0
         self._detour_gain = 0.0  # extra push per planned detour the person has found it needs
+        self._push = [0.0, 0.0]  # the extra push held at the handle, low-passed (force / K, m)
         self._yield = 0.0
         self._pace_lead = 0.0  # partner: its lead along the path from its own pace (m)
         self._seen_buffer: deque = deque()
@@ -590,7 +591,7 @@ class OperatorEmulator:
             push = 0.0
             if lateral * wanted_felt > 0.0:  # the smaller of the two offsets, on the same side
                 push = self._detour_gain * (lateral if abs(lateral) < abs(wanted_felt) else wanted_felt)
-            correction = self._correction + push
+            correction = self._correction
             phase = "wait" if waiting else ("detour" if side else "follow")
         else:
             disagreement = felt_lateral - self._yield
@@ -633,7 +634,18 @@ class OperatorEmulator:
         K, B = self._K, self._B
         fx = K * (plan[0] - hx) + ffx - B * vx
         fy = K * (plan[1] - hy) + ffy - B * vy
-        if not self._is_operator:
+        if self._is_operator:
+            # the extra push against a resisting device is a force held at the handle, not a motion
+            # of the plan: through the plan, the device model would feed forward the force to move
+            # the hand (1 + gain) x the offset across the path, a spike at the limit each time the
+            # push rises or falls, throwing the hand past its plan
+            held = self._push
+            share = min(wb * dt, 1.0)  # a first-order lag at the person's bandwidth
+            held[0] += (felt.normal[0] * push - held[0]) * share
+            held[1] += (felt.normal[1] * push - held[1]) * share
+            fx += K * held[0]
+            fy += K * held[1]
+        else:
             # the partner holds back against the motion along the path (the decelerating one of the
             # roles dyads specialise into): a viscous hold the operator has to carry
             brake = p.hold_damping_Ns_m * (vx * tx + vy * ty)
