@@ -9,7 +9,8 @@ What the person does, tick by tick (docs/operator.md has the why and the sources
   the move-and-wait of delayed teleoperation); before each obstacle it has picked a side (seeded,
   per pass, 50/50) and the aim detours by radius + clearance across the obstacle's zone with a
   smooth ramp, the clearance chosen at the zone entry as its base margin plus ``margin_sd`` times
-  the lateral scatter it has seen of itself on the path; it does not move the aim into the
+  the lateral scatter it has seen of itself on the path, narrowed the harder it has felt the
+  device resist its detours (``resistance_aversion``); it does not move the aim into the
   obstacle's span until it *sees* the tool far enough to the side (phase ``wait``); waiting there
   ``replan_time_s`` without progress, it re-plans the pass (the side where it sees the tool, else
   a closer pass);
@@ -23,7 +24,8 @@ What the person does, tick by tick (docs/operator.md has the why and the sources
   feel, inside a detour, how far the hand really went across the path adapts how hard the person
   pushes for a detour (how it gets past a stiff guidance fixture), harder only while short of the
   clearance it needs, less only once beyond its plan (minimal intervention), the push following
-  the plan where the hand is felt; the visual correction acts on the path only;
+  the plan where the hand is felt and held at the handle as a force; the visual correction acts on
+  the path only;
 * **moves** through a limited bandwidth (a critically damped low-pass on the aim), with an internal
   model of the device (mass, damping) feeding forward the force the planned motion needs, and the
   arm impedance ``f = K (x_intended - x_hand) - B v_hand`` at the handle;

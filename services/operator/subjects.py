@@ -11,8 +11,10 @@ docs/operator.md). Experience (Sec. 5.4: 2 excellent, 4 good, 4 regular, 2 none;
 interface) only places the draw within the range of the three quantities that practice is known to
 change: the visual-motor delay, the visual correction rate (crossover) and the safety clearance.
 The physiological quantities (arm impedance, motor noise, bandwidth) and the pace do not depend on it.
-The ranges come from the literature; those of ``drift_coefficient_s``, ``margin_sd`` and the
-partner's ``co_contraction_gain`` and ``hold_damping_Ns_m`` were then chosen, inside what their sources allow, by the grid
+The ranges come from the literature; those of ``drift_coefficient_s``, ``margin_sd``,
+``resistance_aversion`` and the partner's ``co_contraction_gain`` and ``hold_damping_Ns_m`` were
+then chosen, inside what their sources allow (or, where they give no number, as a stated
+judgement), by the grid
 search of ``bench/calibrate.py`` against the paper's calibration findings (docs/operator.md,
 Calibration), one range per quantity for every condition. ``population(ranges)`` draws from other
 ranges inside a block.
