@@ -136,6 +136,7 @@ def test_experience_moves_only_the_practice_dependent_quantities():
 @pytest.mark.parametrize("field, value", [
     ("arm_stiffness_N_m", -1.0), ("reaction_delay_s", float("nan")), ("preferred_speed_m_s", 0.0),
     ("noise_floor_N", -0.1), ("bandwidth_hz", 100.0), ("experience", "pro"), ("index", -2), ("index", 1.5),
+    ("resistance_aversion", -0.5), ("resistance_aversion", float("inf")),
 ])
 def test_impossible_parameters_are_rejected_by_name(field, value):
     with pytest.raises(ConfigError) as err:
