@@ -1,14 +1,16 @@
 """Calibrate the emulated population on the paper's calibration findings (``../shared/paper/calibration.md``).
 
     bash scripts/background.sh .venv/bin/python bench/calibrate.py --out DIR [--seeds 0] [--subjects 12] [--laps 1]
-        [--grid drift_coefficient_s=0.05:0.15,0.1:0.3 --grid margin_sd=1:3,2:4 ...]
+        [--jobs 1] [--grid drift_coefficient_s=0.05:0.15,0.1:0.3 --grid margin_sd=1:3,2:4 ...]
     bash scripts/background.sh .venv/bin/python bench/calibrate.py --summarize DIR1 DIR2 ...   # studies' stats.json (or stats files)
 
 The free parameters are the *ranges* the population is drawn from (``subjects.DRAW_RANGES``), not
 one value per person and not one knob per finding: each ``--grid NAME=LOW:HIGH,LOW:HIGH`` lists
 candidate ranges of one drawn parameter, and the search is the full grid of their product. Each
-point runs the study (every subject in every condition, serially in this one process, as
-``ddteleop study`` runs a trial) with the population drawn from those ranges, and scores it:
+point runs the study (every subject in every condition, one trial after another, as ``ddteleop
+study`` runs a trial; ``ddteleop.study.study_in_process``) with the population drawn from those
+ranges, and scores it; ``--jobs N`` runs N such studies (points or seeds) at once as Dask tasks on
+local worker processes, with the same results:
 
     objective = reproduced findings / judged findings - 0.1 x mean |r_emulated - r_paper| (effort)
 
@@ -64,29 +66,6 @@ def effort_r_distance(stats) -> float:
     return sum(d) / len(d) if d else 1.0
 
 
-def run_study(seed: int, subjects: int, laps: float, extra_overrides=()) -> tuple[list, dict]:
-    """Every trial of the study in this process (``ddteleop study``'s trials, its statistics)."""
-    from ddteleop import calibration
-    from ddteleop.config import load_config
-    from ddteleop.runner import task_data
-    from ddteleop.study import CONDITIONS, _trial_overrides, condition_order, run_one, study_stats
-
-    base = [f"trial.laps={laps}", *extra_overrides]
-    rows, series = [], {}
-    task = None
-    for subject in range(subjects):
-        for idx, condition in enumerate(condition_order(seed, subject, CONDITIONS)):
-            config = load_config(None, _trial_overrides(base, subject, condition, seed))
-            if task is None:
-                task = config.task()
-            row, pd12 = run_one(config, task_data(task), subject, condition, idx)
-            rows.append(row)
-            series.setdefault(subject, {})[condition] = pd12
-    stats = study_stats(rows, series, {"seed": seed, "subjects": subjects})
-    stats["calibration"] = calibration.score(stats, min(ob.radius_m for ob in task.obstacles))
-    return rows, stats
-
-
 def medians(stats) -> dict:
     out = {}
     for m in MEASURES:
@@ -110,6 +89,25 @@ def drawn_spread(names, seed: int, subjects: int) -> dict:
     return out
 
 
+def point_studies(combos, seeds, args):
+    """Yields each point's study statistics on each seed (a list per point, in order): one after
+    another in this process, or with ``--jobs N`` > 1 as Dask tasks on N local worker processes,
+    all submitted at once (a point on a seed is one task: its trials run in order, as here)."""
+    from ddteleop.study import study_in_process
+
+    if args.jobs <= 1:
+        for ranges in combos:
+            yield [study_in_process(seed, args.subjects, args.laps, args.set, ranges) for seed in seeds]
+        return
+    from ddteleop.runner import dask_client
+
+    with dask_client(workers=args.jobs) as client:
+        futures = [[client.submit(study_in_process, seed, args.subjects, args.laps, args.set, ranges, pure=False)
+                    for seed in seeds] for ranges in combos]
+        for point in futures:
+            yield client.gather(point)
+
+
 def calibrate(args) -> int:
     from ddteleop.study import write_stats
     from services.operator.subjects import draw_ranges, population
@@ -121,18 +119,17 @@ def calibrate(args) -> int:
     names = list(grid)
     points = []
     t0 = time.perf_counter()
-    for combo in itertools.product(*(grid[n] for n in names)):
-        ranges = dict(zip(names, combo))
+    combos = [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
+    for ranges, studies in zip(combos, point_studies(combos, seeds, args)):
         per_seed = []
+        for seed, stats in zip(seeds, studies):
+            write_stats(out / f"stats-{len(points)}-seed{seed}.json", stats)
+            cal = stats["calibration"]
+            per_seed.append({"seed": seed, "reproduced": cal["reproduced"], "judged": cal["judged"],
+                             "effort_r_distance": effort_r_distance(stats), "medians": medians(stats),
+                             "missed": [r["finding"] + " (" + r["family"] + ")" for r in cal["findings"]
+                                        if r["reproduced"] is False]})
         with population(ranges):
-            for seed in seeds:
-                _, stats = run_study(seed, args.subjects, args.laps, args.set)
-                write_stats(out / f"stats-{len(points)}-seed{seed}.json", stats)
-                cal = stats["calibration"]
-                per_seed.append({"seed": seed, "reproduced": cal["reproduced"], "judged": cal["judged"],
-                                 "effort_r_distance": effort_r_distance(stats), "medians": medians(stats),
-                                 "missed": [r["finding"] + " (" + r["family"] + ")" for r in cal["findings"]
-                                            if r["reproduced"] is False]})
             spread = drawn_spread(names, seeds[0], args.subjects)
         share = sum(s["reproduced"] / s["judged"] for s in per_seed) / len(per_seed)
         dist = sum(s["effort_r_distance"] for s in per_seed) / len(per_seed)
@@ -199,6 +196,8 @@ def main(argv=None) -> int:
     p.add_argument("--grid", action="append", default=[], metavar="NAME=LOW:HIGH,...")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="a configuration override for every trial")
+    p.add_argument("--jobs", type=int, default=1, help="local Dask worker processes, one point on one seed "
+                   "each at a time (default 1: every study in this process)")
     p.add_argument("--summarize", nargs="+", metavar="DIR", help="summarise studies already run (their "
                    "directories, or stats JSON files such as a grid's stats-I-seedN.json)")
     args = p.parse_args(argv)

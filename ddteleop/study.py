@@ -272,6 +272,36 @@ def study_stats(rows, series, run: dict) -> dict:
     return stats
 
 
+def study_in_process(seed: int, subjects: int, laps: float, extra_overrides=(), ranges=None) -> dict:
+    """Every trial of a study run one after another in this process, the subjects drawn from
+    ``ranges`` (``subjects.population``; None: the defaults), and its statistics with their
+    calibration score: one point and seed of ``bench/calibrate.py``, which runs several of them
+    as Dask tasks (``--jobs``). The trials are the study's own (its overrides, seeds, orders)."""
+    from contextlib import nullcontext
+
+    from services.operator.subjects import population
+
+    from . import calibration
+    from .config import load_config
+    from .runner import task_data
+
+    base = [f"trial.laps={laps}", *extra_overrides]
+    rows, series = [], {}
+    task = None
+    with population(ranges) if ranges else nullcontext():
+        for subject in range(subjects):
+            for idx, condition in enumerate(condition_order(seed, subject, CONDITIONS)):
+                config = load_config(None, _trial_overrides(base, subject, condition, seed))
+                if task is None:
+                    task = config.task()
+                row, pd12 = run_one(config, task_data(task), subject, condition, idx)
+                rows.append(row)
+                series.setdefault(subject, {})[condition] = pd12
+    stats = study_stats(rows, series, {"seed": seed, "subjects": subjects})
+    stats["calibration"] = calibration.score(stats, min(ob.radius_m for ob in task.obstacles))
+    return stats
+
+
 def write_stats(path: Path, stats: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(stats, indent=2, default=_json_default) + "\n")

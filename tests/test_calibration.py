@@ -1,5 +1,7 @@
 """The calibration findings judged against a study's statistics (ddteleop/calibration.py)."""
 
+import json
+
 import pytest
 
 from ddteleop import calibration
@@ -82,6 +84,21 @@ def test_the_effort_magnitude_term_is_the_distance_from_table_4():
     rows = [{"a": b, "b": a, "r": r + 0.1} for (a, b), r in cal.EFFORT_R.items()]
     assert cal.effort_r_distance({"measures": {"map_effort_W": {"posthoc": rows}}}) == pytest.approx(0.1)
     assert cal.effort_r_distance({}) == 1.0  # nothing to compare: the worst distance
+
+
+def test_a_grid_on_dask_workers_gives_what_it_gives_in_one_process(tmp_path):
+    """``--jobs 2`` runs the points' studies as Dask tasks; every point, score and statistic is
+    the same as the studies run one after another here (short trials of three subjects)."""
+    cal = _calibrate_module()
+    common = ["--subjects", "3", "--laps", "0.05", "--grid", "resistance_aversion=0.3:0.8,0:0"]
+    assert cal.main(["--out", str(tmp_path / "here"), *common]) == 0
+    assert cal.main(["--out", str(tmp_path / "dask"), "--jobs", "2", *common]) == 0
+    here, dask = (json.loads((tmp_path / d / "calibration.json").read_text()) for d in ("here", "dask"))
+    assert [p["ranges"] for p in here["points"]] == [p["ranges"] for p in dask["points"]]
+    assert here == dask
+    for i in range(2):
+        name = f"stats-{i}-seed0.json"
+        assert (tmp_path / "here" / name).read_text() == (tmp_path / "dask" / name).read_text()
 
 
 # ---------------------------------------------------------------------- bench/effort_decomposition.py
