@@ -196,16 +196,20 @@ def off_path_windows(t_s, on_path) -> list[tuple[float, float]]:
     return windows
 
 
+def trial_plan(base_overrides, seed: int, subjects: int, conditions=CONDITIONS) -> list[tuple]:
+    """Each trial of a study as ``(subject, condition, order, overrides)``, every subject's
+    conditions in its seeded order."""
+    return [(subject, condition, idx, _trial_overrides(base_overrides, subject, condition, seed))
+            for subject in range(subjects)
+            for idx, condition in enumerate(condition_order(seed, subject, conditions))]
+
+
 def study_plan(args, seed: int, conditions) -> tuple[list[str], list[tuple]]:
     """The command's ``--set`` overrides, and each trial as ``(subject, condition, order, overrides)``."""
 
     fwd = forwarded_config_argv(args)
     base_overrides = [fwd[i + 1] for i in range(len(fwd)) if fwd[i] == "--set"]
-    plan = []
-    for subject in range(args.subjects):
-        for idx, condition in enumerate(condition_order(seed, subject, conditions)):
-            plan.append((subject, condition, idx, _trial_overrides(base_overrides, subject, condition, seed)))
-    return base_overrides, plan
+    return base_overrides, trial_plan(base_overrides, seed, args.subjects, conditions)
 
 
 def main(args) -> int:
@@ -285,18 +289,17 @@ def study_in_process(seed: int, subjects: int, laps: float, extra_overrides=(), 
     from .config import load_config
     from .runner import task_data
 
-    base = [f"trial.laps={laps}", *extra_overrides]
     rows, series = [], {}
-    task = None
+    task = data = None
     with population(ranges) if ranges else nullcontext():
-        for subject in range(subjects):
-            for idx, condition in enumerate(condition_order(seed, subject, CONDITIONS)):
-                config = load_config(None, _trial_overrides(base, subject, condition, seed))
-                if task is None:
-                    task = config.task()
-                row, pd12 = run_one(config, task_data(task), subject, condition, idx)
-                rows.append(row)
-                series.setdefault(subject, {})[condition] = pd12
+        for subject, condition, idx, overrides in trial_plan([f"trial.laps={laps}", *extra_overrides], seed, subjects):
+            config = load_config(None, overrides)
+            if task is None:
+                task = config.task()
+                data = task_data(task)
+            row, pd12 = run_one(config, data, subject, condition, idx)
+            rows.append(row)
+            series.setdefault(subject, {})[condition] = pd12
     stats = study_stats(rows, series, {"seed": seed, "subjects": subjects})
     stats["calibration"] = calibration.score(stats, min(ob.radius_m for ob in task.obstacles))
     return stats
